@@ -1,0 +1,37 @@
+# Set-up and checks. `make demo` and `make test` are the only two commands a newcomer needs.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+AMS := $(VENV)/bin/ams
+PIP := $(PY) -m pip --disable-pip-version-check -q
+
+.PHONY: setup dev demo test lint clean
+
+# Build .venv with the project (torch first: the CPU build 2.13.0 that pip finds on this disk).
+setup: $(VENV)/.setup-done
+
+$(VENV)/.setup-done: pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PIP) install --upgrade pip
+	$(PIP) install torch==2.13.0
+	$(PIP) install -e .
+	$(AMS) fetch
+	touch $@
+
+dev: $(VENV)/.dev-done
+
+$(VENV)/.dev-done: $(VENV)/.setup-done
+	$(PIP) install -e '.[dev]'
+	touch $@
+
+demo: setup
+	$(AMS) demo --out demo
+
+lint: dev
+	$(VENV)/bin/ruff check src tests
+
+test: dev lint
+	$(VENV)/bin/pytest
+
+clean:
+	rm -rf $(VENV) demo .pytest_cache .ruff_cache

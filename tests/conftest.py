@@ -1,0 +1,55 @@
+"""Shared fixtures: the real G1 models and the real registry clips (fetched by `make setup`)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ams.assets import sample_clips
+from ams.motion.clip import Clip, clip_from_joints
+from ams.motion.importers import import_file
+from ams.robot import Robot, load_robot
+
+
+@pytest.fixture(scope="session")
+def g1_23() -> Robot:
+    return load_robot("g1_23dof")
+
+
+@pytest.fixture(scope="session")
+def g1_29() -> Robot:
+    return load_robot("g1_29dof")
+
+
+@pytest.fixture(scope="session")
+def holosoma_paths() -> list[Path]:
+    return sample_clips()
+
+
+@pytest.fixture(scope="session")
+def real_clip_29(g1_29: Robot, holosoma_paths: list[Path]) -> Clip:
+    """A real 29-DoF G1 motion (human box-carrying) from the holosoma wheel."""
+    path = next(p for p in holosoma_paths if p.stem == "sub3_largebox_003_mj")
+    return import_file(path, g1_29)[0]
+
+
+def standing_clip(robot: Robot, frames: int = 20, fps: float = 50.0, name: str = "stand",
+                  lift: np.ndarray | None = None) -> Clip:
+    """The default pose, optionally with the root lifted by ``lift`` (T,) metres."""
+    root = np.tile(robot.default_root_pos, (frames, 1))
+    if lift is not None:
+        root[:, 2] += lift
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (frames, 1))
+    joints = np.tile(robot.default_joint_pos, (frames, 1))
+    return clip_from_joints(robot, name=name, fps=fps, root_pos=root, root_quat=quat,
+                            joint_pos=joints)
+
+
+def run_ams(*args: str) -> subprocess.CompletedProcess:
+    """The real `ams` command in a subprocess, as a user runs it."""
+    return subprocess.run([sys.executable, "-m", "ams.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=300)
