@@ -20,7 +20,10 @@ robot_app = typer.Typer(help="Inspect the G1 robot variants.", no_args_is_help=T
 motion_app = typer.Typer(help="Import, list and check motion clips and libraries.",
                          no_args_is_help=True)
 app.add_typer(robot_app, name="robot")
+bench_app = typer.Typer(help="Benchmarks of hot paths, each a ratio against a baseline "
+                        "measured in the same run.", no_args_is_help=True)
 app.add_typer(motion_app, name="motion")
+app.add_typer(bench_app, name="bench")
 
 console = Console()
 err = Console(stderr=True)
