@@ -159,7 +159,8 @@ def clip_from_joints(
     )
 
 
-def _text(value: np.ndarray) -> str:
+def npz_text(value: np.ndarray) -> str:
+    """A string stored in an npz as a 0-d or 1-element array."""
     return str(value.item() if value.shape == () else value.reshape(-1)[0])
 
 
@@ -177,10 +178,10 @@ def load_clip(path: str | Path) -> Clip:
     missing = [key for key in required if key not in raw]
     if missing:
         raise ClipError(f"{path}: not an AMS clip, missing {', '.join(missing)}")
-    support = _text(raw["support_foot"]) if "support_foot" in raw else ""
+    support = npz_text(raw["support_foot"]) if "support_foot" in raw else ""
     return Clip(
         name=path.stem,
-        robot=_text(raw["robot"]),
+        robot=npz_text(raw["robot"]),
         fps=float(np.asarray(raw["fps"]).reshape(-1)[0]),
         joint_names=[str(n) for n in raw["joint_names"]],
         joint_pos=raw["joint_pos"],
@@ -191,6 +192,6 @@ def load_clip(path: str | Path) -> Clip:
         body_lin_vel_w=raw["body_lin_vel_w"],
         body_ang_vel_w=raw["body_ang_vel_w"],
         contacts=raw["contacts"],
-        source=_text(raw["source"]),
+        source=npz_text(raw["source"]),
         support_foot=support or None,
     )

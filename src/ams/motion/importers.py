@@ -15,7 +15,7 @@ import numpy as np
 
 from ams.errors import ClipError
 from ams.motion import quat
-from ams.motion.clip import Clip, clip_from_joints
+from ams.motion.clip import Clip, clip_from_joints, npz_text
 from ams.motion.safe_pickle import load_pickle
 from ams.robot import LOCKED_IN_23DOF, Robot, load_robot
 
@@ -106,7 +106,7 @@ def _from_npz(path: Path) -> list[RawMotion]:
     is_ams = "contacts" in data and "source" in data
     return [RawMotion(
         path.stem, fps, names, joint_pos, body_pos[:, root], body_quat[:, root], origin,
-        source=str(data["source"]) if is_ams else None,
+        source=npz_text(data["source"]) if is_ams else None,
         support_foot=_support_foot(data.get("support_foot")) if is_ams else None,
         contacts=np.asarray(data["contacts"], dtype=bool) if is_ams else None,
     )]
