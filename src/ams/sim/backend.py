@@ -1,0 +1,63 @@
+"""What the tracking task needs from a simulator, whichever engine steps it.
+
+The task logic is torch over batched state tensors; a backend only resets environments,
+takes joint position targets, steps the physics and exposes the state. CPU MuJoCo is the
+embedded default; a GPU backend (MuJoCo Warp) fits the same protocol.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import torch
+
+
+@dataclass
+class SimState:
+    """World-frame state of N robots; all bodies (pelvis first), quaternions wxyz."""
+
+    joint_pos: torch.Tensor  # (N, J)
+    joint_vel: torch.Tensor  # (N, J)
+    body_pos_w: torch.Tensor  # (N, B, 3)
+    body_quat_w: torch.Tensor  # (N, B, 4)
+    body_rot_w: torch.Tensor  # (N, B, 3, 3) the same orientations as matrices
+    body_lin_vel_w: torch.Tensor  # (N, B, 3) velocity of each body's frame origin
+    body_ang_vel_w: torch.Tensor  # (N, B, 3)
+    com_w: torch.Tensor  # (N, 3) whole-body centre of mass
+    contact_force: torch.Tensor  # (N, B) norm of the contact force on each body
+
+
+@dataclass
+class ModelParams:
+    """Per-environment physical parameters a domain randomiser may change."""
+
+    friction_scale: np.ndarray  # (N,)
+    mass_scale: np.ndarray  # (N, B)
+    com_offset: np.ndarray  # (N, B, 3)
+    kp_scale: np.ndarray  # (N, J)
+    kd_scale: np.ndarray  # (N, J)
+
+
+class SimBackend(Protocol):
+    num_envs: int
+    step_dt: float  # policy period: timestep × decimation
+
+    def reset(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """Put the given environments in (qpos, qvel) and refresh their state."""
+
+    def set_targets(self, joint_targets: torch.Tensor) -> None:
+        """Joint position targets (N, J) for the actuator PD of the next step."""
+
+    def step(self) -> None:
+        """Advance every environment by one policy period."""
+
+    def add_root_velocity(self, env_ids: np.ndarray, delta: np.ndarray) -> None:
+        """Push: add (n, 6) [linear world, angular body] to the root velocity."""
+
+    def set_model_params(self, env_ids: np.ndarray, params: ModelParams) -> None:
+        """Apply randomised physical parameters to the given environments."""
+
+    @property
+    def state(self) -> SimState: ...

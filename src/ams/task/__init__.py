@@ -1,0 +1,1 @@
+"""The tracking task: reference command, observations, rewards, terminations, randomisation."""

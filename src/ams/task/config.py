@@ -1,0 +1,132 @@
+"""Typed task configuration and the named presets (the rows of the paper's Table I).
+
+Reward kernels follow the paper: r = exp(−err / σ) with err a mean squared error, so σ is in
+the units of err and adaptive reward shaping can move it by EMA of err. BeyondMimic's
+exp(−e²/s²) defaults become σ = s² here (0.3 m → 0.09 m², 0.4 rad → 0.16 rad², ...).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field, replace
+
+BALANCE_SCOPES = ("none", "synthetic", "all")
+
+
+@dataclass(frozen=True)
+class RewardTerm:
+    name: str
+    weight: float
+    sigma: float | None = None  # kernel width for exp(−err/σ) terms; None for penalties
+    prior: bool = False  # a balance prior: applied only where the preset's scope says
+
+
+@dataclass
+class CommandConfig:
+    anchor_body: str = "torso_link"
+    future_steps: tuple[int, ...] = (1, 2, 4, 8)
+    init_joint_noise: float = 0.05  # rad, added to the reference joints at reset
+    init_root_noise: float = 0.02  # m, xy
+    max_episode_s: float = 10.0
+
+
+@dataclass
+class ObservationConfig:
+    history: int = 5  # student: K steps of proprioception
+    contact_threshold_n: float = 1.0
+
+
+@dataclass
+class TerminationConfig:
+    anchor_height: float = 0.25  # m, |z − ẑ| of the anchor body
+    anchor_tilt: float = 0.8  # difference of projected gravity z (BeyondMimic)
+    end_effector_height: float = 0.25  # m, feet and hands z deviation
+    mean_body_deviation: float = 0.5  # m, the paper's failure rule
+    fall_height: float = 0.2  # m, pelvis below this is a fall
+
+
+@dataclass
+class RandomizationConfig:
+    enabled: bool = False
+    friction: tuple[float, float] = (0.4, 1.2)  # scale of the floor/foot friction
+    mass_scale: tuple[float, float] = (0.9, 1.1)
+    com_offset: float = 0.02  # m, torso CoM offset half-range
+    kp_scale: tuple[float, float] = (0.9, 1.1)
+    kd_scale: tuple[float, float] = (0.9, 1.1)
+    joint_offset: float = 0.01  # rad, default-pose calibration error half-range
+    push_interval_s: tuple[float, float] = (1.0, 3.0)
+    push_velocity: tuple[float, float, float] = (0.5, 0.5, 0.2)  # m/s x, y, z
+    push_angular: float = 0.5  # rad/s
+    action_delay_steps: tuple[int, int] = (0, 1)  # policy steps
+
+
+GENERAL_TERMS: tuple[RewardTerm, ...] = (
+    RewardTerm("anchor_pos", 0.5, 0.09),
+    RewardTerm("anchor_ori", 0.5, 0.16),
+    RewardTerm("body_pos", 1.0, 0.09),
+    RewardTerm("body_ori", 1.0, 0.16),
+    RewardTerm("body_lin_vel", 1.0, 1.0),
+    RewardTerm("body_ang_vel", 1.0, 9.87),
+    RewardTerm("joint_pos", 0.5, 0.1),
+    RewardTerm("action_rate", -0.1),
+    RewardTerm("joint_limit", -10.0),
+    RewardTerm("undesired_contacts", -0.1),
+    RewardTerm("termination", -10.0),
+)
+BALANCE_PRIORS: tuple[RewardTerm, ...] = (
+    RewardTerm("com_support", 1.0, 0.0025, prior=True),
+    RewardTerm("contact_consistency", 0.5, prior=True),
+)
+# OmniH2O's reward set (DESIGN.md): exp(−e/σ) with squared e, its own weights.
+OMNIH2O_TERMS: tuple[RewardTerm, ...] = (
+    RewardTerm("joint_pos", 32.0, 0.5),
+    RewardTerm("joint_vel", 16.0, 10.0),
+    RewardTerm("body_pos_lower", 30.0, 0.5),
+    RewardTerm("body_pos_upper", 30.0, 0.03),
+    RewardTerm("body_ori", 20.0, 0.1),
+    RewardTerm("body_lin_vel", 8.0, 10.0),
+    RewardTerm("body_ang_vel", 8.0, 10.0),
+    RewardTerm("slippage", -37.5),
+    RewardTerm("action_rate", -0.1),
+    RewardTerm("joint_limit", -10.0),
+    RewardTerm("termination", -250.0),
+)
+# HuB-style: tracking plus balance priors on every clip, foot slippage penalised.
+HUB_TERMS: tuple[RewardTerm, ...] = (
+    *GENERAL_TERMS,
+    RewardTerm("com_support", 2.0, 0.0025, prior=True),
+    RewardTerm("contact_consistency", 1.0, prior=True),
+    RewardTerm("slippage", -1.0),
+)
+
+
+@dataclass
+class TaskConfig:
+    preset: str = "ams"
+    robot: str = "g1_23dof"
+    rewards: tuple[RewardTerm, ...] = (*GENERAL_TERMS, *BALANCE_PRIORS)
+    balance_scope: str = "synthetic"  # where balance priors apply: none, synthetic, all
+    command: CommandConfig = field(default_factory=CommandConfig)
+    observations: ObservationConfig = field(default_factory=ObservationConfig)
+    terminations: TerminationConfig = field(default_factory=TerminationConfig)
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+    decimation: int = 4
+    threads: int | None = None
+
+
+PRESETS: dict[str, TaskConfig] = {
+    "ams": TaskConfig(),
+    "general-only": TaskConfig(preset="general-only", rewards=GENERAL_TERMS, balance_scope="none"),
+    "all-rewards-all-data": TaskConfig(preset="all-rewards-all-data", balance_scope="all"),
+    "omnih2o": TaskConfig(preset="omnih2o", rewards=OMNIH2O_TERMS, balance_scope="none"),
+    "hub": TaskConfig(preset="hub", rewards=HUB_TERMS, balance_scope="all"),
+}
+
+
+def task_preset(name: str, **overrides) -> TaskConfig:
+    """A fresh copy of a named preset with field overrides."""
+    from ams.errors import AmsError
+
+    if name not in PRESETS:
+        raise AmsError(f"unknown task preset {name!r}; choose one of {', '.join(PRESETS)}")
+    return replace(copy.deepcopy(PRESETS[name]), **overrides)

@@ -1,0 +1,107 @@
+"""All clips of a library as one set of frame tensors, indexed by (motion, frame).
+
+Clips are concatenated along time; a reference lookup is one gather. The policy runs at the
+library's frame rate (50 Hz), so episodes advance one frame per policy step and never
+interpolate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ams.errors import AmsError
+from ams.motion.clip import Clip, clip_from_joints
+from ams.robot import Robot
+from ams.robot.kinematics import forward_kinematics
+from ams.task.rotations import quat_to_matrix
+
+
+@dataclass
+class ReferenceFrame:
+    """Reference state of each environment at its current frame (tracked bodies only)."""
+
+    joint_pos: torch.Tensor  # (N, J)
+    joint_vel: torch.Tensor
+    body_pos_w: torch.Tensor  # (N, Bt, 3)
+    body_rot_w: torch.Tensor  # (N, Bt, 3, 3)
+    body_lin_vel_w: torch.Tensor
+    body_ang_vel_w: torch.Tensor
+    com_w: torch.Tensor  # (N, 3)
+    contacts: torch.Tensor  # (N, 2) bool
+    foot_pos_w: torch.Tensor  # (N, 2, 3) reference sole sites
+    foot_rot_w: torch.Tensor  # (N, 2, 3, 3)
+
+
+class MotionBank:
+    """Frames of every clip as tensors plus per-motion metadata."""
+
+    def __init__(self, clips: list[Clip], robot: Robot, tracked_bodies: list[str],
+                 fps: float):
+        if not clips:
+            raise AmsError("the motion library is empty")
+        for clip in clips:
+            if clip.robot != robot.name:
+                raise AmsError(f"{clip.name}: made for {clip.robot}, the task uses {robot.name}")
+            if abs(clip.fps - fps) > 1e-6:
+                raise AmsError(f"{clip.name}: {clip.fps} fps, the policy runs at {fps} Hz; "
+                               f"re-import with --fps {fps:g}")
+        self.names = [c.name for c in clips]
+        self.is_synthetic = torch.tensor([c.source == "synthetic" for c in clips])
+        self.lengths = torch.tensor([c.frames for c in clips])
+        self.starts = torch.cumsum(self.lengths, 0) - self.lengths
+        index = [robot.body_index(b) for b in tracked_bodies]
+        feet = [robot.body_index(b) for b in robot.foot_bodies]
+
+        def cat(key: str, bodies: list[int] | None = None) -> torch.Tensor:
+            arrays = [getattr(c, key) if bodies is None else getattr(c, key)[:, bodies]
+                      for c in clips]
+            return torch.from_numpy(np.concatenate(arrays).astype(np.float32))
+
+        self.joint_pos = cat("joint_pos")
+        self.joint_vel = cat("joint_vel")
+        self.body_pos_w = cat("body_pos_w", index)
+        self.body_rot_w = quat_to_matrix(cat("body_quat_w", index))
+        self.body_lin_vel_w = cat("body_lin_vel_w", index)
+        self.body_ang_vel_w = cat("body_ang_vel_w", index)
+        self.root_pos_w = cat("body_pos_w", [0])[:, 0]
+        self.root_quat_w = cat("body_quat_w", [0])[:, 0]
+        self.root_lin_vel_w = cat("body_lin_vel_w", [0])[:, 0]
+        self.root_ang_vel_w = cat("body_ang_vel_w", [0])[:, 0]
+        self.foot_rot_w = quat_to_matrix(cat("body_quat_w", feet))
+        self.contacts = torch.from_numpy(np.concatenate([c.contacts for c in clips]))
+        kin = [forward_kinematics(robot, c.root_pos, c.root_quat, c.joint_pos) for c in clips]
+        self.com_w = torch.from_numpy(np.concatenate([k.com for k in kin]).astype(np.float32))
+        self.foot_pos_w = torch.from_numpy(
+            np.concatenate([k.foot_pos for k in kin]).astype(np.float32))
+
+    @property
+    def num_motions(self) -> int:
+        return len(self.names)
+
+    def flat_index(self, motion: torch.Tensor, frame: torch.Tensor) -> torch.Tensor:
+        last = self.lengths[motion] - 1
+        return self.starts[motion] + torch.minimum(frame.clamp(min=0), last)
+
+    def frame(self, motion: torch.Tensor, frame: torch.Tensor) -> ReferenceFrame:
+        i = self.flat_index(motion, frame)
+        return ReferenceFrame(
+            joint_pos=self.joint_pos[i], joint_vel=self.joint_vel[i],
+            body_pos_w=self.body_pos_w[i], body_rot_w=self.body_rot_w[i],
+            body_lin_vel_w=self.body_lin_vel_w[i], body_ang_vel_w=self.body_ang_vel_w[i],
+            com_w=self.com_w[i], contacts=self.contacts[i], foot_pos_w=self.foot_pos_w[i],
+            foot_rot_w=self.foot_rot_w[i],
+        )
+
+
+def standing_reference(robot: Robot, seconds: float = 10.0, fps: float = 50.0) -> Clip:
+    """A clip of the default standing pose: a reference that needs no user library."""
+    frames = max(2, int(round(seconds * fps)))
+    return clip_from_joints(
+        robot, name="standing", fps=fps,
+        root_pos=np.tile(robot.default_root_pos, (frames, 1)),
+        root_quat=np.tile([1.0, 0.0, 0.0, 0.0], (frames, 1)),
+        joint_pos=np.tile(robot.default_joint_pos, (frames, 1)),
+    )

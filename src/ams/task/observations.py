@@ -1,0 +1,76 @@
+"""Teacher (privileged) and student (deployable) observations.
+
+The student sees only what a real G1 measures (joint encoders, IMU angular velocity and
+gravity direction, its own last action) plus the reference expressed relative to the
+robot; never world positions or the root's linear velocity, so it is invariant to where the
+robot stands on the floor. The teacher also sees the root velocity, all body poses,
+contact forces, the episode's randomisation and future reference frames.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ams.task.context import StepContext, in_frame
+from ams.task.rotations import matrix_6d, rotate_inverse
+
+
+def proprioception(ctx: StepContext, default_joint_pos: torch.Tensor) -> torch.Tensor:
+    """One step of what the robot's own sensors give: (N, 3J + 6)."""
+    root = ctx.root_rot
+    return torch.cat([
+        ctx.state.joint_pos - default_joint_pos,
+        ctx.state.joint_vel,
+        rotate_inverse(root, ctx.state.body_ang_vel_w[:, 0]),
+        -root[:, 2, :],  # gravity direction in the pelvis (IMU) frame
+        ctx.actions,
+    ], dim=-1)
+
+
+def reference_relative(ctx: StepContext) -> torch.Tensor:
+    """The reference as a real robot can use it: joints, the reference anchor's orientation
+    relative to the robot's anchor, the reference root's velocities in its own frame."""
+    rel = ctx.anchor_rot.transpose(-1, -2) @ ctx.ref_anchor_rot
+    ref_root = ctx.ref.body_rot_w[:, 0]
+    return torch.cat([
+        ctx.ref.joint_pos,
+        matrix_6d(rel),
+        rotate_inverse(ref_root, ctx.ref.body_lin_vel_w[:, 0]),
+        rotate_inverse(ref_root, ctx.ref.body_ang_vel_w[:, 0]),
+    ], dim=-1)
+
+
+def student_size(num_joints: int, history: int) -> int:
+    return history * (3 * num_joints + 6) + num_joints + 12
+
+
+def teacher(ctx: StepContext, default_joint_pos: torch.Tensor, future_joint_pos: torch.Tensor,
+            future_anchor_pos: torch.Tensor, future_anchor_rot: torch.Tensor,
+            randomization: torch.Tensor, weight_n: float) -> torch.Tensor:
+    """Everything the simulator knows that helps tracking."""
+    n = ctx.anchor_pos.shape[0]
+    anchor_pos, anchor_rot = ctx.anchor_pos, ctx.anchor_rot
+    ref_anchor_b, ref_anchor_q = in_frame(ctx.ref_anchor_pos[:, None],
+                                          ctx.ref_anchor_rot[:, None], anchor_pos, anchor_rot)
+    fut_pos_b, fut_quat_b = in_frame(future_anchor_pos, future_anchor_rot, anchor_pos,
+                                     anchor_rot)
+    body_b, body_q = in_frame(ctx.body_pos, ctx.body_rot, anchor_pos, anchor_rot)
+    ref_b, ref_q = in_frame(ctx.ref_body_pos_rel, ctx.ref_body_rot_rel, anchor_pos,
+                            anchor_rot)
+    feet_force = ctx.state.contact_force[:, ctx.feet] / weight_n
+    return torch.cat([
+        proprioception(ctx, default_joint_pos),
+        ctx.ref.joint_pos, ctx.ref.joint_vel,
+        ref_anchor_b.reshape(n, -1), matrix_6d(ref_anchor_q).reshape(n, -1),
+        future_joint_pos.reshape(n, -1), fut_pos_b.reshape(n, -1),
+        matrix_6d(fut_quat_b).reshape(n, -1),
+        rotate_inverse(ctx.root_rot, ctx.state.body_lin_vel_w[:, 0]),
+        body_b.reshape(n, -1), matrix_6d(body_q).reshape(n, -1),
+        ref_b.reshape(n, -1), matrix_6d(ref_q).reshape(n, -1),
+        feet_force, randomization,
+    ], dim=-1)
+
+
+def teacher_size(num_joints: int, num_bodies: int, num_future: int, num_random: int) -> int:
+    return ((3 * num_joints + 6) + 2 * num_joints + 9 + num_future * (num_joints + 9) + 3
+            + 2 * 9 * num_bodies + 2 + num_random)

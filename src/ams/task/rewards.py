@@ -1,0 +1,167 @@
+"""Reward terms, each a small pure function of the step context.
+
+Tracking terms return a squared error per body-part group, err (N, G); the task turns it
+into Σ_g f_g·exp(−err_g/σ_{m,g}) with σ looked up per motion m and group g (adaptive reward
+shaping moves σ), f_g the share of tracked bodies in group g. Penalties return a value (N,).
+Every term is multiplied by its weight and the policy period (as mjlab does).
+
+| term | err or value |
+|---|---|
+| anchor_pos | ‖p_a − p̂_a‖² of the anchor (torso), world frame |
+| anchor_ori | angle(q_a, q̂_a)² |
+| body_pos | mean_b ‖p_b − p̂_b‖², reference re-anchored at the robot (xy, yaw) |
+| body_ori | mean_b angle(q_b, q̂_b)², re-anchored |
+| body_lin_vel / body_ang_vel | mean_b ‖v_b − v̂_b‖², world frame |
+| joint_pos / joint_vel | mean_j (q_j − q̂_j)² |
+| body_pos_lower / _upper | body_pos on the legs / on the torso and arms only |
+| com_support | d², d the CoM ground point's distance to the support region (below) |
+| contact_consistency | 1 − mean_f |c_f − ĉ_f| (contact from force > 1 N) |
+| action_rate | ‖a_t − a_{t−1}‖² |
+| joint_limit | Σ_j distance outside 90 % of the joint range |
+| undesired_contacts | number of non-foot bodies touching anything (> 1 N) |
+| slippage | Σ_f ‖v_f,xy‖ while in contact |
+| termination | 1 on a non-timeout termination |
+
+The support region is made of the feet the reference has in contact: a rectangle per foot
+(centre 0.03 m ahead of the sole, half-size 0.10 × 0.035 m, the AMS generator's validation
+rectangle) and, in double support, the strip swept between both rectangles.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+from ams.task.context import StepContext
+from ams.task.rotations import angle_between, rotate_inverse, yaw_matrix
+
+SUPPORT_CENTRE_X = 0.03
+SUPPORT_HALF_SIZE = (0.10, 0.035)
+
+
+def _grouped(per_body: torch.Tensor, groups: torch.Tensor) -> torch.Tensor:
+    """(N, Bt) per-body errors → (N, G) group means; groups is a (G, Bt) 0/1 mask."""
+    return per_body @ (groups / groups.sum(dim=1, keepdim=True)).T
+
+
+def support_distance(com_xy: torch.Tensor, foot_pos: torch.Tensor, foot_rot: torch.Tensor,
+                     support: torch.Tensor) -> torch.Tensor:
+    """Distance (N,) of the CoM ground point to the support region of the feet in
+    ``support`` (N, 2) bool; zero where no foot supports (flight)."""
+    yaw = yaw_matrix(foot_rot)
+    centre = foot_pos[..., :2] + SUPPORT_CENTRE_X * yaw[..., :2, 0]
+    offset = torch.nn.functional.pad(com_xy[:, None] - centre, (0, 1))
+    local = rotate_inverse(yaw, offset)[..., :2]
+    half = torch.tensor(SUPPORT_HALF_SIZE, dtype=com_xy.dtype)
+    per_foot = torch.clamp(local.abs() - half, min=0.0).norm(dim=-1)  # (N, 2)
+    best = torch.where(support, per_foot, torch.full_like(per_foot, 1e3)).min(dim=1).values
+    # Double support: the strip swept by the rectangles between both centres, its half-width
+    # the rectangles' extent across the segment (exact for parallel feet).
+    a, b = centre[:, 0], centre[:, 1]
+    ab = b - a
+    length = torch.linalg.vector_norm(ab, dim=-1, keepdim=True).clamp(min=1e-9)
+    across = torch.stack([-ab[:, 1], ab[:, 0]], dim=-1) / length  # (N, 2)
+    extent = ((across[:, None] * yaw[..., :2, 0]).sum(-1).abs() * SUPPORT_HALF_SIZE[0]
+              + (across[:, None] * yaw[..., :2, 1]).sum(-1).abs() * SUPPORT_HALF_SIZE[1])
+    t = ((com_xy - a) * ab).sum(-1) / length[:, 0].pow(2)
+    closest = a + t.clamp(0.0, 1.0)[:, None] * ab
+    segment = torch.clamp(torch.linalg.vector_norm(com_xy - closest, dim=-1)
+                          - extent.mean(dim=1), min=0.0)
+    best = torch.where(support.all(dim=1), torch.minimum(best, segment), best)
+    return torch.where(support.any(dim=1), best, torch.zeros_like(best))
+
+
+ErrorFn = Callable[[StepContext, dict[str, torch.Tensor]], torch.Tensor]
+PenaltyFn = Callable[[StepContext, dict[str, torch.Tensor]], torch.Tensor]
+
+
+def anchor_pos(ctx: StepContext, groups: dict) -> torch.Tensor:
+    return (ctx.anchor_pos - ctx.ref_anchor_pos).pow(2).sum(-1, keepdim=True)
+
+
+def anchor_ori(ctx: StepContext, groups: dict) -> torch.Tensor:
+    return angle_between(ctx.anchor_rot, ctx.ref_anchor_rot).pow(2)[:, None]
+
+
+def body_pos(ctx: StepContext, groups: dict) -> torch.Tensor:
+    return _grouped((ctx.body_pos - ctx.ref_body_pos_rel).pow(2).sum(-1), groups["body"])
+
+
+def body_pos_lower(ctx: StepContext, groups: dict) -> torch.Tensor:
+    return _grouped((ctx.body_pos - ctx.ref_body_pos_rel).pow(2).sum(-1), groups["lower"])
+
+
+def body_pos_upper(ctx: StepContext, groups: dict) -> torch.Tensor:
+    return _grouped((ctx.body_pos - ctx.ref_body_pos_rel).pow(2).sum(-1), groups["upper"])
+
+
+def body_ori(ctx: StepContext, groups: dict) -> torch.Tensor:
+    return _grouped(angle_between(ctx.body_rot, ctx.ref_body_rot_rel).pow(2), groups["body"])
+
+
+def body_lin_vel(ctx: StepContext, groups: dict) -> torch.Tensor:
+    return _grouped((ctx.body_lin_vel - ctx.ref.body_lin_vel_w).pow(2).sum(-1), groups["body"])
+
+
+def body_ang_vel(ctx: StepContext, groups: dict) -> torch.Tensor:
+    return _grouped((ctx.body_ang_vel - ctx.ref.body_ang_vel_w).pow(2).sum(-1), groups["body"])
+
+
+def joint_pos(ctx: StepContext, groups: dict) -> torch.Tensor:
+    return (ctx.state.joint_pos - ctx.ref.joint_pos).pow(2).mean(-1, keepdim=True)
+
+
+def joint_vel(ctx: StepContext, groups: dict) -> torch.Tensor:
+    return (ctx.state.joint_vel - ctx.ref.joint_vel).pow(2).mean(-1, keepdim=True)
+
+
+def com_support(ctx: StepContext, groups: dict) -> torch.Tensor:
+    d = support_distance(ctx.state.com_w[:, :2], ctx.foot_pos, ctx.foot_rot, ctx.ref.contacts)
+    return d.pow(2)[:, None]
+
+
+def contact_consistency(ctx: StepContext, extra: dict) -> torch.Tensor:
+    return 1.0 - (ctx.foot_contact.float() - ctx.ref.contacts.float()).abs().mean(-1)
+
+
+def action_rate(ctx: StepContext, extra: dict) -> torch.Tensor:
+    return (ctx.actions - ctx.last_actions).pow(2).sum(-1)
+
+
+def joint_limit(ctx: StepContext, extra: dict) -> torch.Tensor:
+    low, high = extra["soft_limits"].unbind(-1)
+    q = ctx.state.joint_pos
+    return (torch.clamp(low - q, min=0.0) + torch.clamp(q - high, min=0.0)).sum(-1)
+
+
+def undesired_contacts(ctx: StepContext, extra: dict) -> torch.Tensor:
+    force = ctx.state.contact_force.clone()
+    force[:, ctx.feet] = 0.0
+    return (force > extra["contact_threshold"]).float().sum(-1)
+
+
+def slippage(ctx: StepContext, extra: dict) -> torch.Tensor:
+    return (ctx.foot_vel[..., :2].norm(dim=-1) * ctx.foot_contact.float()).sum(-1)
+
+
+def termination(ctx: StepContext, extra: dict) -> torch.Tensor:
+    return extra["terminated"].float()
+
+
+TRACKING: dict[str, ErrorFn] = {
+    "anchor_pos": anchor_pos, "anchor_ori": anchor_ori, "body_pos": body_pos,
+    "body_pos_lower": body_pos_lower, "body_pos_upper": body_pos_upper, "body_ori": body_ori,
+    "body_lin_vel": body_lin_vel, "body_ang_vel": body_ang_vel, "joint_pos": joint_pos,
+    "joint_vel": joint_vel, "com_support": com_support,
+}
+PENALTIES: dict[str, PenaltyFn] = {
+    "contact_consistency": contact_consistency, "action_rate": action_rate,
+    "joint_limit": joint_limit, "undesired_contacts": undesired_contacts,
+    "slippage": slippage, "termination": termination,
+}
+# Which group mask a tracking term's error is split by (its σ table has that many columns).
+TERM_GROUPS: dict[str, str] = {
+    "body_pos": "body", "body_ori": "body", "body_lin_vel": "body", "body_ang_vel": "body",
+    "body_pos_lower": "lower", "body_pos_upper": "upper",
+}

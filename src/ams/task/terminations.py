@@ -1,0 +1,25 @@
+"""Episode terminations (BeyondMimic's rules plus the paper's failure rule) and timeouts."""
+
+from __future__ import annotations
+
+import torch
+
+from ams.task.config import TerminationConfig
+from ams.task.context import StepContext
+
+
+def terminations(ctx: StepContext, cfg: TerminationConfig, end_effectors: list[int]
+                 ) -> dict[str, torch.Tensor]:
+    """Each rule's (N,) bool; end_effectors index tracked bodies (feet and hands)."""
+    # z of gravity in the anchor frame is −R[2, 2]; compare robot and reference.
+    tilt = (ctx.anchor_rot[:, 2, 2] - ctx.ref_anchor_rot[:, 2, 2]).abs()
+    ee_dz = (ctx.body_pos[:, end_effectors, 2] - ctx.ref.body_pos_w[:, end_effectors, 2]).abs()
+    deviation = (ctx.body_pos - ctx.ref.body_pos_w).norm(dim=-1).mean(-1)
+    return {
+        "anchor_height": (ctx.anchor_pos[:, 2] - ctx.ref_anchor_pos[:, 2]).abs()
+        > cfg.anchor_height,
+        "anchor_tilt": tilt > cfg.anchor_tilt,
+        "end_effector_height": (ee_dz > cfg.end_effector_height).any(-1),
+        "body_deviation": deviation > cfg.mean_body_deviation,
+        "fall": ctx.state.body_pos_w[:, 0, 2] < cfg.fall_height,
+    }

@@ -1,0 +1,57 @@
+"""The CPU MuJoCo backend against MuJoCo's own functions."""
+
+import mujoco
+import numpy as np
+import torch
+
+from ams.sim import MujocoCpuBackend
+
+
+def _moving_start(robot, n):
+    rng = np.random.default_rng(0)
+    qpos = np.tile(robot.model.key("default").qpos, (n, 1))
+    qvel = rng.normal(0, 0.5, (n, robot.model.nv))
+    return qpos, qvel
+
+
+def test_body_velocities_match_mj_object_velocity(g1_23):
+    backend = MujocoCpuBackend(g1_23, 3, threads=2)
+    qpos, qvel = _moving_start(g1_23, 3)
+    backend.reset(np.arange(3), qpos, qvel)
+    backend.step()
+    state = backend.state
+    model = g1_23.model
+    for env, data in enumerate(backend.datas):
+        mujoco.mj_forward(model, data)
+        for body in range(1, model.nbody):
+            vel = np.zeros(6)
+            mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_XBODY, body, vel, 0)
+            np.testing.assert_allclose(state.body_ang_vel_w[env, body - 1], vel[:3], atol=1e-4)
+            np.testing.assert_allclose(state.body_lin_vel_w[env, body - 1], vel[3:], atol=1e-4)
+        np.testing.assert_allclose(state.body_pos_w[env], data.xpos[1:], atol=1e-5)
+
+
+def test_standing_robot_feels_its_weight_on_the_feet(g1_23):
+    backend = MujocoCpuBackend(g1_23, 2, threads=1)
+    backend.set_targets(torch.tensor(np.tile(g1_23.default_joint_pos, (2, 1))))
+    for _ in range(10):
+        backend.step()
+    force = backend.state.contact_force
+    feet = [g1_23.body_index(b) for b in g1_23.foot_bodies]
+    weight = g1_23.mass_kg * 9.81
+    assert np.allclose(force[:, feet].sum(-1), weight, rtol=0.25)
+    others = [b for b in range(force.shape[1]) if b not in feet]
+    assert float(force[:, others].max()) < 1.0
+
+
+def test_threads_do_not_change_the_physics(g1_23):
+    qpos, qvel = _moving_start(g1_23, 4)
+    results = []
+    for threads in (1, 2):
+        backend = MujocoCpuBackend(g1_23, 4, threads=threads)
+        backend.reset(np.arange(4), qpos, qvel)
+        for _ in range(5):
+            backend.step()
+        results.append(backend.qpos.copy())
+        backend.close()
+    np.testing.assert_array_equal(results[0], results[1])

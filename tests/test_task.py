@@ -1,0 +1,186 @@
+"""The tracking task on the real CPU MuJoCo backend: rewards, priors, terminations,
+observations, invariance and determinism."""
+
+import copy
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from ams.motion.clip import clip_from_joints
+from ams.task.config import task_preset
+from ams.task.env import TrackingEnv
+from ams.task.motions import standing_reference
+
+EXACT = dict(init_joint_noise=0.0, init_root_noise=0.0)
+
+
+def _preset(name="ams", **command):
+    cfg = task_preset(name)
+    cfg.command = dataclasses.replace(cfg.command, **EXACT, **command)
+    cfg.threads = 1
+    return cfg
+
+
+def _synthetic(clip):
+    twin = copy.deepcopy(clip)
+    twin.name, twin.source, twin.support_foot = "balance", "synthetic", "left"
+    return twin
+
+
+@pytest.fixture(scope="module")
+def stand(g1_23):
+    return standing_reference(g1_23, seconds=2.0)
+
+
+def _perturbed_env(env, joint_delta=0.0, root_delta=(0, 0, 0), yaw=0.0, pitch=0.0,
+                   qvel_delta=0.0):
+    """Put every env on frame 10 of motion 0, then disturb the robot, not the reference."""
+    ids = torch.arange(env.num_envs)
+    env.reset_to(ids, torch.zeros_like(ids), torch.full_like(ids, 10))
+    backend = env.backend
+    qpos = backend.qpos.astype(np.float64).copy()
+    qvel = backend.qvel.astype(np.float64).copy()
+    qpos[:, :3] += root_delta
+    cy, sy, cp, sp = np.cos(yaw / 2), np.sin(yaw / 2), np.cos(pitch / 2), np.sin(pitch / 2)
+    qpos[:, 3:7] = [cy * cp, -sy * sp, cy * sp, sy * cp]  # yaw after pitch
+    qpos[:, 7:] += joint_delta
+    qvel += qvel_delta
+    backend.reset(ids.numpy(), qpos, qvel)
+    return env.context()
+
+
+def test_every_tracking_term_peaks_at_the_reference_and_falls_with_error(g1_23, stand):
+    env = TrackingEnv(_preset(), g1_23, [_synthetic(stand)], num_envs=1)
+    terminated = torch.zeros(1, dtype=torch.bool)
+    env.reward(_perturbed_env(env), terminated)
+    exact = {k: float(v) / (env.step_dt * t.weight) for t in env.terms
+             for k, v in env.info.terms.items() if k == t.name}
+    for name in ("anchor_pos", "anchor_ori", "body_pos", "body_ori", "body_lin_vel",
+                 "body_ang_vel", "joint_pos", "com_support"):
+        assert exact[name] == pytest.approx(1.0, abs=1e-4), name
+    disturbances = {
+        "anchor_pos": dict(root_delta=(0.1, 0.0, 0.05)),
+        "anchor_ori": dict(yaw=0.4),
+        "body_pos": dict(joint_delta=0.3),
+        "body_ori": dict(joint_delta=0.3),
+        "body_lin_vel": dict(qvel_delta=0.5),
+        "body_ang_vel": dict(qvel_delta=0.5),
+        "joint_pos": dict(joint_delta=0.3),
+        "com_support": dict(pitch=0.3),  # feet swing out from under the CoM
+    }
+    for name, change in disturbances.items():
+        values = []
+        for scale in (1.0, 2.0):
+            scaled = {k: tuple(scale * np.asarray(v)) if isinstance(v, tuple) else scale * v
+                      for k, v in change.items()}
+            env.reward(_perturbed_env(env, **scaled), terminated)
+            values.append(float(env.info.terms[name]))
+        top = exact[name] * env.step_dt * next(t.weight for t in env.terms if t.name == name)
+        assert top > values[0] > values[1] >= 0.0, (name, top, values)
+
+
+def test_penalties_are_zero_at_rest_and_grow_with_their_cause(g1_23, stand):
+    env = TrackingEnv(_preset(), g1_23, [stand], num_envs=1)
+    ctx = _perturbed_env(env)
+    env.reward(ctx, torch.zeros(1, dtype=torch.bool))
+    for name in ("action_rate", "joint_limit", "undesired_contacts", "termination"):
+        assert float(env.info.terms[name]) == 0.0, name
+    ctx.actions = torch.ones(1, 23)
+    env.reward(ctx, torch.ones(1, dtype=torch.bool))
+    assert float(env.info.terms["action_rate"]) < 0 and float(env.info.terms["termination"]) < 0
+    knee = g1_23.joint_names.index("left_knee_joint")
+    limits = np.zeros(23)
+    limits[knee] = g1_23.joint_limits[knee, 1] - g1_23.default_joint_pos[knee] - 0.01
+    env.reward(_perturbed_env(env, joint_delta=limits), torch.zeros(1, dtype=torch.bool))
+    assert float(env.info.terms["joint_limit"]) < 0
+
+
+@pytest.mark.parametrize("preset, mocap_prior, synthetic_prior", [
+    ("ams", False, True), ("general-only", None, None), ("all-rewards-all-data", True, True),
+    ("hub", True, True), ("omnih2o", None, None),
+])
+def test_balance_priors_switch_by_clip_source(g1_23, stand, preset, mocap_prior,
+                                              synthetic_prior):
+    env = TrackingEnv(_preset(preset), g1_23, [stand, _synthetic(stand)], num_envs=2)
+    ids = torch.arange(2)
+    env.reset_to(ids, torch.tensor([0, 1]), torch.tensor([5, 5]))
+    for _ in range(3):  # settle the feet onto the floor (the keyframe hovers 1.5 mm above)
+        env.step(torch.zeros(2, 23))
+    if mocap_prior is None:
+        assert "com_support" not in env.info.terms
+        return
+    for term in ("com_support", "contact_consistency"):
+        value = env.info.terms[term]
+        assert (float(value[0]) > 0) == mocap_prior, (term, value)
+        assert (float(value[1]) > 0) == synthetic_prior, (term, value)
+
+
+def test_a_pushed_over_robot_terminates(g1_23, stand):
+    env = TrackingEnv(_preset(), g1_23, [stand], num_envs=2)
+    env.reset_to(torch.arange(2), torch.zeros(2, dtype=torch.long), torch.zeros(2, dtype=torch.long))
+    env.backend.add_root_velocity(np.array([0]), np.array([[0.0, 4.0, 0.0, 6.0, 0.0, 0.0]]))
+    fired = None
+    for _ in range(40):
+        _, _, dones, info = env.step(torch.zeros(2, 23))
+        if dones[0]:
+            fired = [name for name, hit in info.terminations.items() if hit[0]]
+            break
+    assert fired, "the pushed robot never terminated"
+    assert not info.time_outs[0]
+    assert env.episode_records[-1].failed and env.episode_records[-1].motion == 0
+
+
+@pytest.mark.parametrize("history, future", [(5, (1, 2, 4, 8)), (2, (1,))])
+def test_observation_sizes_match_the_config(g1_23, stand, history, future):
+    cfg = _preset(future_steps=future)
+    cfg.observations.history = history
+    env = TrackingEnv(cfg, g1_23, [stand], num_envs=3)
+    obs, reward, dones, _ = env.step(torch.zeros(3, 23))
+    assert obs["teacher"].shape == (3, env.teacher_obs_size)
+    assert obs["student"].shape == (3, env.student_obs_size)
+    assert reward.shape == (3,) and dones.shape == (3,)
+    assert torch.isfinite(obs["teacher"]).all() and torch.isfinite(obs["student"]).all()
+
+
+def _shifted(clip, robot, offset):
+    return clip_from_joints(robot, name="far", fps=clip.fps, root_pos=clip.root_pos + offset,
+                            root_quat=clip.root_quat, joint_pos=clip.joint_pos)
+
+
+def test_student_observation_is_invariant_to_shifting_the_world(g1_23, real_clip_29, tmp_path):
+    from ams.motion.importers import import_file
+
+    real_clip_29.save(tmp_path / "real.npz")
+    [real] = import_file(tmp_path / "real.npz", g1_23)
+    far = _shifted(real, g1_23, np.array([7.0, -4.0, 0.0]))
+    env = TrackingEnv(_preset(), g1_23, [real, far], num_envs=2)
+    obs = env.reset_to(torch.arange(2), torch.tensor([0, 1]), torch.tensor([40, 40]))
+    noise = torch.randn(10, 23, generator=torch.Generator().manual_seed(0)) * 0.05
+    for step in range(10):
+        torch.testing.assert_close(obs["student"][0], obs["student"][1], atol=2e-3, rtol=0)
+        # Open loop: PD targets on the reference joints, plus the same noise for both.
+        follow = (env.context().ref.joint_pos - env.default_joint_pos) / env.action_scale
+        obs, _, dones, _ = env.step(follow + noise[step])
+        assert not dones.any()
+    assert (env.backend.state.body_pos_w[1, 0, :2] - env.backend.state.body_pos_w[0, 0, :2]
+            ).sub(torch.tensor([7.0, -4.0])).abs().max() < 1e-3
+
+
+def test_same_seed_same_rollout(g1_23, stand):
+    def rollout():
+        cfg = task_preset("ams")
+        cfg.threads = 2
+        cfg.randomization.enabled = True
+        env = TrackingEnv(cfg, g1_23, [stand, _synthetic(stand)], num_envs=4, seed=7)
+        actions = torch.randn(30, 4, 23, generator=torch.Generator().manual_seed(1))
+        trace = []
+        for a in actions:
+            obs, reward, dones, _ = env.step(a)
+            trace.append(torch.cat([obs["teacher"].flatten(), reward, dones.float()]))
+        env.close()
+        return torch.stack(trace)
+
+    first, second = rollout(), rollout()
+    assert torch.equal(first, second)
