@@ -168,6 +168,28 @@ def motion_check(path: Annotated[Path, typer.Argument(help="A clip (.npz) or a l
         raise typer.Exit(1)
 
 
+@bench_app.command("sim")
+def bench_sim_command(
+    robot: RobotOpt = "g1_23dof",
+    num_envs: Annotated[int, typer.Option(help="Parallel environments.")] = 64,
+    seconds: Annotated[float, typer.Option(help="Wall-clock budget, split between sides.")]
+    = 10.0,
+    threads: Annotated[int | None, typer.Option(help="Physics threads (default: all cores).")]
+    = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Task env-steps/s (physics + observations + rewards) against bare mj_step x4."""
+    from ams.task.bench import bench_sim
+
+    result = bench_sim(robot, num_envs, seconds, threads)
+    if as_json:
+        print(json.dumps(result))
+        return
+    console.print(f"task {result['task_env_steps_per_s']:.0f} env-steps/s, physics "
+                  f"{result['physics_env_steps_per_s']:.0f} env-steps/s, ratio "
+                  f"{result['ratio']:.2f} ({result['num_envs']} envs, {result['threads']} threads)")
+
+
 @app.command()
 def demo(
     out: Annotated[Path, typer.Option(help="Folder for the demo's artefacts.")] = Path("demo"),
