@@ -190,6 +190,91 @@ def bench_sim_command(
                   f"{result['ratio']:.2f} ({result['num_envs']} envs, {result['threads']} threads)")
 
 
+def _run_training(trainer, label: str) -> None:
+    """Drive a trainer with a progress bar; Ctrl-C saves a checkpoint and stops."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    cfg = trainer.cfg
+    with Progress(TextColumn(f"[bold]{label}[/]"), BarColumn(),
+                  TextColumn("{task.completed}/{task.total} it"), TimeRemainingColumn(),
+                  TextColumn("{task.fields[status]}"), console=console) as bar:
+        task = bar.add_task(label, total=cfg.max_iterations, completed=trainer.iteration,
+                            status="")
+
+        def update(iteration: int, logs: dict) -> None:
+            status = f"reward {logs.get('Reward/total', 0):.3f}"
+            if "Episode/success" in logs:
+                status += f" · success {logs['Episode/success']:.0%}"
+            bar.update(task, completed=iteration, status=status)
+
+        reason = trainer.train(update)
+    console.print(f"{label} stopped ({reason}) at iteration {trainer.iteration}; "
+                  f"run folder {trainer.run.root}")
+
+
+IterOpt = Annotated[int | None, typer.Option("--max-iterations", help="Stop at this iteration.")]
+TimeOpt = Annotated[float | None, typer.Option("--time-limit", help="Stop after MIN minutes.")]
+EnvsOpt = Annotated[int | None, typer.Option("--num-envs", help="Parallel environments.")]
+SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed.")]
+
+
+@app.command()
+def train(
+    motions: Annotated[Path | None, typer.Option("--motions", help="Motion library.")] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="New run folder.")] = None,
+    preset: Annotated[str, typer.Option(help="ams, general-only, all-rewards-all-data, "
+                                             "no-as, no-ars, no-adaptive, omnih2o, hub")]
+    = "ams",
+    budget: Annotated[str, typer.Option(help="laptop or gpu")] = "laptop",
+    num_envs: EnvsOpt = None, max_iterations: IterOpt = None, time_limit: TimeOpt = None,
+    seed: SeedOpt = None,
+    resume: Annotated[Path | None, typer.Option("--resume", help="Continue this run.")] = None,
+) -> None:
+    """Train a PPO teacher with adaptive sampling and adaptive reward shaping."""
+    import torch
+
+    from ams.learn import session
+
+    torch.set_num_threads(1)
+    if resume:
+        trainer = session.resume(resume, max_iterations, time_limit)
+    else:
+        if motions is None or out is None:
+            raise AmsError("ams train needs --motions LIB and --out RUN (or --resume RUN)")
+        trainer = session.new_teacher(preset, motions, out, budget, num_envs=num_envs,
+                                      max_iterations=max_iterations,
+                                      time_limit_min=time_limit, seed=seed)
+    _run_training(trainer, "teacher")
+
+
+@app.command()
+def distill(
+    teacher: Annotated[Path | None, typer.Option("--teacher", help="Teacher run folder.")]
+    = None,
+    out: Annotated[Path | None, typer.Option("--out", help="New student run folder.")] = None,
+    motions: Annotated[Path | None, typer.Option(help="Library (default: the teacher's).")]
+    = None,
+    num_envs: EnvsOpt = None, max_iterations: IterOpt = None, time_limit: TimeOpt = None,
+    seed: SeedOpt = None,
+    resume: Annotated[Path | None, typer.Option("--resume", help="Continue this run.")] = None,
+) -> None:
+    """Distil a deployable student from a teacher by DAgger."""
+    import torch
+
+    from ams.learn import session
+
+    torch.set_num_threads(1)
+    if resume:
+        trainer = session.resume(resume, max_iterations, time_limit)
+    else:
+        if teacher is None or out is None:
+            raise AmsError("ams distill needs --teacher RUN and --out RUN2 (or --resume RUN2)")
+        trainer = session.new_student(teacher, out, motions, num_envs=num_envs,
+                                      max_iterations=max_iterations,
+                                      time_limit_min=time_limit, seed=seed)
+    _run_training(trainer, "student")
+
+
 @app.command()
 def demo(
     out: Annotated[Path, typer.Option(help="Folder for the demo's artefacts.")] = Path("demo"),

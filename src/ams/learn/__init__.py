@@ -1,0 +1,1 @@
+"""Learning: adaptive sampling, adaptive reward shaping, PPO teacher, DAgger student."""

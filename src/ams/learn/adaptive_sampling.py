@@ -1,0 +1,100 @@
+"""Adaptive sampling, the paper's Sec. III-D, as written.
+
+Every K iterations each evaluated motion i is judged by execution failure and its mean and
+max tracking errors. Among successful motions τ_poor = P75 and τ_good = P25 of each error;
+p_i ← p_i·γ_fail for failures, else p_i·g_i with
+g_i = 1 + w_mean (f_mean(e_mean) − 1) + w_max (f_max(e_max) − 1) and
+
+    f(e) = β_min + (β_max − β_min)·r_poor        if e > τ_poor
+           α_min + (α_max − α_min)·(1 − r_good)  if e < τ_good
+           1                                     otherwise,
+
+with r_poor = (e − τ_poor)/(e_max − τ_poor) and r_good = (τ_good − e)/(τ_good − e_min),
+
+e_max, e_min the extremes among the successful motions of this evaluation. Then normalise,
+clamp to p_min = λ/N and renormalise. Motions not seen since the last update keep p_i.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+
+@dataclass
+class AdaptiveSamplingConfig:
+    interval: int = 10  # iterations between updates (K)
+    gamma_fail: float = 1.5
+    beta_min: float = 1.05
+    beta_max: float = 1.5
+    alpha_min: float = 0.7
+    alpha_max: float = 0.95
+    w_mean: float = 0.5
+    w_max: float = 0.5
+    min_prob_factor: float = 0.2  # λ: p_min = λ / N
+    fail_rate: float = 0.5  # a motion failed when more than this share of its episodes did
+
+
+def adjustment(e: torch.Tensor, tau_poor: float, tau_good: float, e_max: float, e_min: float,
+               cfg: AdaptiveSamplingConfig) -> torch.Tensor:
+    """f(e) of the paper for a vector of errors."""
+    def ratio(num: torch.Tensor, den: float) -> torch.Tensor:
+        return (num / den).clamp(0.0, 1.0) if den > 0 else torch.zeros_like(num)
+
+    poor = cfg.beta_min + (cfg.beta_max - cfg.beta_min) * ratio(e - tau_poor, e_max - tau_poor)
+    good = cfg.alpha_min + (cfg.alpha_max - cfg.alpha_min) * (
+        1.0 - ratio(tau_good - e, tau_good - e_min))
+    return torch.where(e > tau_poor, poor, torch.where(e < tau_good, good, torch.ones_like(e)))
+
+
+def update_probabilities(p: torch.Tensor, failed: torch.Tensor, e_mean: torch.Tensor,
+                         e_max: torch.Tensor, seen: torch.Tensor,
+                         cfg: AdaptiveSamplingConfig) -> torch.Tensor:
+    """New sampling probabilities (M,) from one evaluation; all inputs are (M,)."""
+    p = p.double().clone()
+    factor = torch.ones_like(p)
+    success = seen & ~failed
+    if success.any():
+        for errors, weight in ((e_mean.double(), cfg.w_mean), (e_max.double(), cfg.w_max)):
+            ok = errors[success]
+            tau_poor = float(torch.quantile(ok, 0.75))
+            tau_good = float(torch.quantile(ok, 0.25))
+            f = adjustment(errors, tau_poor, tau_good, float(ok.max()), float(ok.min()), cfg)
+            factor += weight * (f - 1.0)
+    factor = torch.where(seen & failed, torch.full_like(p, cfg.gamma_fail),
+                         torch.where(success, factor, torch.ones_like(p)))
+    p = p * factor
+    p = p / p.sum()
+    p = p.clamp(min=cfg.min_prob_factor / len(p))
+    return (p / p.sum()).float()
+
+
+class MotionOutcomes:
+    """Per-motion episode outcomes gathered between two updates."""
+
+    def __init__(self, num_motions: int):
+        self.episodes = torch.zeros(num_motions)
+        self.failures = torch.zeros(num_motions)
+        self.error_sum = torch.zeros(num_motions)
+        self.error_max = torch.zeros(num_motions)
+
+    def add(self, motion: int, failed: bool, mean_error: float, max_error: float) -> None:
+        self.episodes[motion] += 1
+        self.failures[motion] += float(failed)
+        self.error_sum[motion] += mean_error
+        self.error_max[motion] = max(float(self.error_max[motion]), max_error)
+
+    def summary(self, fail_rate: float) -> tuple[torch.Tensor, ...]:
+        """(seen, failed, mean error, max error) per motion."""
+        seen = self.episodes > 0
+        failed = seen & (self.failures > fail_rate * self.episodes)
+        e_mean = self.error_sum / self.episodes.clamp(min=1)
+        return seen, failed, e_mean, self.error_max.clone()
+
+    def state_dict(self) -> dict:
+        return {k: v.clone() for k, v in vars(self).items()}
+
+    def load_state_dict(self, state: dict) -> None:
+        for key, value in state.items():
+            setattr(self, key, value.clone())

@@ -1,0 +1,113 @@
+"""Training configuration: PPO settings of the field, the Table I presets, compute budgets."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from ams.errors import AmsError
+from ams.learn.adaptive_sampling import AdaptiveSamplingConfig
+from ams.learn.reward_shaping import RewardShapingConfig
+from ams.task.config import TaskConfig, task_preset
+
+
+@dataclass
+class PpoConfig:
+    """BeyondMimic/mjlab's PPO (DESIGN.md): 24 steps per env, adaptive lr on KL 0.01,
+    5 epochs × 4 minibatches, entropy 0.005, ELU MLP, observation normalisation."""
+
+    num_steps_per_env: int = 24
+    learning_rate: float = 1e-3
+    schedule: str = "adaptive"
+    desired_kl: float = 0.01
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    entropy_coef: float = 0.005
+    gamma: float = 0.99
+    lam: float = 0.95
+    clip_param: float = 0.2
+    value_loss_coef: float = 1.0
+    max_grad_norm: float = 1.0
+    hidden_dims: tuple[int, ...] = (512, 256, 128)
+    activation: str = "elu"
+    init_std: float = 1.0
+
+
+@dataclass
+class TrainConfig:
+    preset: str = "ams"
+    budget: str = "laptop"
+    task: TaskConfig = field(default_factory=TaskConfig)
+    ppo: PpoConfig = field(default_factory=PpoConfig)
+    adaptive_sampling: AdaptiveSamplingConfig | None = field(
+        default_factory=AdaptiveSamplingConfig)
+    reward_shaping: RewardShapingConfig | None = field(default_factory=RewardShapingConfig)
+    num_envs: int = 64
+    max_iterations: int = 1000
+    time_limit_min: float | None = None
+    save_interval: int = 50
+    seed: int = 0
+
+
+# Table I rows: (task preset, adaptive sampling, adaptive reward shaping).
+TRAIN_PRESETS: dict[str, tuple[str, bool, bool]] = {
+    "ams": ("ams", True, True),
+    "general-only": ("general-only", True, True),
+    "all-rewards-all-data": ("all-rewards-all-data", True, True),
+    "no-as": ("ams", False, True),
+    "no-ars": ("ams", True, False),
+    "no-adaptive": ("ams", False, False),
+    "omnih2o": ("omnih2o", False, False),
+    "hub": ("hub", False, False),
+}
+
+# Compute budgets. `laptop` fits 2 CPU cores; `gpu` is the field's scale.
+BUDGETS: dict[str, dict] = {
+    "laptop": dict(num_envs=64, max_iterations=1500, ppo=dict(hidden_dims=(256, 128, 128))),
+    "gpu": dict(num_envs=4096, max_iterations=30000, ppo={}),
+}
+
+
+def train_config(preset: str = "ams", budget: str = "laptop", **overrides) -> TrainConfig:
+    """The resolved configuration of a preset under a budget, with overrides on top."""
+    if preset not in TRAIN_PRESETS:
+        raise AmsError(f"unknown preset {preset!r}; choose one of {', '.join(TRAIN_PRESETS)}")
+    if budget not in BUDGETS:
+        raise AmsError(f"unknown budget {budget!r}; choose one of {', '.join(BUDGETS)}")
+    task_name, use_as, use_ars = TRAIN_PRESETS[preset]
+    spec = BUDGETS[budget]
+    cfg = TrainConfig(
+        preset=preset, budget=budget, task=task_preset(task_name),
+        ppo=dataclasses.replace(PpoConfig(), **spec["ppo"]),
+        adaptive_sampling=AdaptiveSamplingConfig() if use_as else None,
+        reward_shaping=RewardShapingConfig() if use_ars else None,
+        num_envs=spec["num_envs"], max_iterations=spec["max_iterations"],
+    )
+    return dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
+
+
+def to_dict(cfg: object) -> dict:
+    """JSON-ready form of any nested config dataclass."""
+    return dataclasses.asdict(cfg)  # type: ignore[arg-type]
+
+
+def from_dict(kind: type, data: object) -> object:
+    """Rebuild a (nested) config dataclass from its ``to_dict`` form, for --resume."""
+    import types
+    import typing
+
+    if dataclasses.is_dataclass(kind) and isinstance(data, dict):
+        hints = typing.get_type_hints(kind)
+        return kind(**{f.name: from_dict(hints[f.name], data[f.name])
+                       for f in dataclasses.fields(kind) if f.name in data})
+    origin = typing.get_origin(kind)
+    args = typing.get_args(kind)
+    if origin in (typing.Union, types.UnionType):
+        if data is None:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return from_dict(inner[0], data)
+    if origin is tuple and isinstance(data, list | tuple):
+        item = args[0] if args else object
+        return tuple(from_dict(item, v) for v in data)
+    return data

@@ -1,0 +1,53 @@
+"""`ams distill`: DAgger. The student's actions drive the environment, the frozen teacher
+labels every visited state from its privileged observations, loss ‖a_s − a_t‖² (rsl-rl's
+Distillation); the student sees only the deployable observation with its history."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rsl_rl.algorithms import Distillation
+
+from ams.learn.config import TrainConfig
+from ams.learn.train import Trainer, ppo_cfg
+from ams.motion.clip import Clip
+
+
+def distill_cfg(cfg: TrainConfig, teacher_cfg: TrainConfig) -> dict:
+    teacher = ppo_cfg(teacher_cfg)["actor"]
+    return {
+        "num_steps_per_env": cfg.ppo.num_steps_per_env,
+        "obs_groups": {"student": ["student"], "teacher": ["teacher"]},
+        "multi_gpu": None,
+        "algorithm": {"class_name": "rsl_rl.algorithms.Distillation",
+                      "learning_rate": cfg.ppo.learning_rate, "num_learning_epochs": 1,
+                      "gradient_length": cfg.ppo.num_steps_per_env, "max_grad_norm": 1.0,
+                      "loss_type": "mse"},
+        "student": {"class_name": "rsl_rl.models.MLPModel",
+                    "hidden_dims": list(cfg.ppo.hidden_dims), "activation": cfg.ppo.activation,
+                    "obs_normalization": True},
+        "teacher": teacher,
+    }
+
+
+class Distiller(Trainer):
+    """A Trainer whose algorithm is DAgger on a frozen teacher."""
+
+    def __init__(self, cfg: TrainConfig, teacher_cfg: TrainConfig, teacher_state: dict,
+                 clips: list[Clip], out: Path):
+        self.teacher_cfg = teacher_cfg
+        self.teacher_state = teacher_state
+        super().__init__(cfg, clips, out)
+        self.alg.load(teacher_state["algorithm"], {"teacher": True}, strict=True)
+        # The teacher's sampling probabilities and σ tables carry over to the student.
+        if teacher_state["motion_names"] == self.motion_names:
+            self.env.sampling_probs = teacher_state["sampling_probs"].clone()
+
+    def build_algorithm(self):
+        return Distillation.construct_algorithm(self.venv.get_observations(), self.venv,
+                                                distill_cfg(self.cfg, self.teacher_cfg), "cpu")
+
+    def state_dict(self) -> dict:
+        state = super().state_dict()
+        state["teacher_config"] = self.teacher_state["config"]
+        return state

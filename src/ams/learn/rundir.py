@@ -1,0 +1,80 @@
+"""One folder per run: resolved config, checkpoints (atomic), TensorBoard events, metrics."""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+from pathlib import Path
+
+import torch
+
+from ams.atomic import atomic_write, write_text_atomic
+from ams.errors import AmsError
+
+CONFIG = "config.json"
+
+
+class RunDir:
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+
+    @property
+    def checkpoints(self) -> Path:
+        return self.root / "checkpoints"
+
+    @property
+    def tensorboard(self) -> Path:
+        return self.root / "tensorboard"
+
+    def write_config(self, config: dict) -> None:
+        write_text_atomic(self.root / CONFIG, json.dumps(config, indent=1) + "\n")
+
+    def read_config(self) -> dict:
+        path = self.root / CONFIG
+        if not path.exists():
+            raise AmsError(f"{self.root}: not a run folder (no {CONFIG})")
+        try:
+            return json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise AmsError(f"{path}: unreadable run config ({exc})") from None
+
+    def save_checkpoint(self, state: dict, iteration: int) -> Path:
+        buffer = io.BytesIO()
+        torch.save(state, buffer)
+        path = self.checkpoints / f"model_{iteration:06d}.pt"
+        for target in (path, self.checkpoints / "latest.pt"):
+            with atomic_write(target) as handle:
+                handle.write(buffer.getvalue())
+        return path
+
+    def latest_checkpoint(self) -> Path:
+        latest = self.checkpoints / "latest.pt"
+        if latest.exists():
+            return latest
+        found = sorted(self.checkpoints.glob("model_*.pt"),
+                       key=lambda p: int(re.sub(r"\D", "", p.stem) or 0))
+        if not found:
+            raise AmsError(f"{self.root}: no checkpoint to resume from")
+        return found[-1]
+
+    def load_checkpoint(self, path: Path | None = None) -> dict:
+        path = path or self.latest_checkpoint()
+        try:
+            return torch.load(path, map_location="cpu", weights_only=False)
+        except Exception as exc:
+            raise AmsError(f"{path}: unreadable checkpoint ({type(exc).__name__})") from None
+
+    def write_adaptive(self, names: list[str], probs: torch.Tensor,
+                       sigma: dict[str, torch.Tensor]) -> None:
+        """The adaptive state in readable form, beside the checkpoints."""
+        data = {"motions": [
+            {"name": n, "sampling_prob": float(probs[i]),
+             "sigma": {k: v[i].tolist() for k, v in sigma.items()}}
+            for i, n in enumerate(names)]}
+        write_text_atomic(self.root / "adaptive_state.json", json.dumps(data, indent=1) + "\n")
+
+    def append_metrics(self, row: dict) -> None:
+        """One JSON line per iteration: the learning curve, readable without TensorBoard."""
+        with open(self.root / "metrics.jsonl", "a") as handle:
+            handle.write(json.dumps(row) + "\n")

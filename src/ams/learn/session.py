@@ -1,0 +1,69 @@
+"""Start or resume a teacher or student run from a run folder (what the CLI calls)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from ams.errors import AmsError
+from ams.learn.config import TrainConfig, from_dict, to_dict, train_config
+from ams.learn.distill import Distiller
+from ams.learn.rundir import RunDir
+from ams.learn.train import Trainer, load_library_clips
+
+
+def _limits(cfg: TrainConfig, max_iterations: int | None, time_limit: float | None
+            ) -> TrainConfig:
+    return dataclasses.replace(
+        cfg, max_iterations=max_iterations or cfg.max_iterations,
+        time_limit_min=time_limit if time_limit is not None else cfg.time_limit_min)
+
+
+def new_teacher(preset: str, motions: Path, out: Path, budget: str = "laptop",
+                **overrides) -> Trainer:
+    run = RunDir(out)
+    if (out / "config.json").exists():
+        raise AmsError(f"{out} already holds a run; use --resume {out} to continue it")
+    cfg = train_config(preset, budget, **overrides)
+    trainer = Trainer(cfg, load_library_clips(motions), out)
+    run.write_config({"kind": "teacher", "motions": str(motions.resolve()),
+                      "train": to_dict(cfg)})
+    return trainer
+
+
+def new_student(teacher_run: Path, out: Path, motions: Path | None = None,
+                **overrides) -> Distiller:
+    teacher = RunDir(teacher_run)
+    meta = teacher.read_config()
+    if meta.get("kind") != "teacher":
+        raise AmsError(f"{teacher_run}: not a teacher run")
+    if (out / "config.json").exists():
+        raise AmsError(f"{out} already holds a run; use --resume {out} to continue it")
+    teacher_cfg = from_dict(TrainConfig, meta["train"])
+    motions = motions or Path(meta["motions"])
+    cfg = dataclasses.replace(teacher_cfg, **{k: v for k, v in overrides.items()
+                                              if v is not None})
+    state = teacher.load_checkpoint()
+    student = Distiller(cfg, teacher_cfg, state, load_library_clips(motions), out)
+    RunDir(out).write_config({"kind": "student", "motions": str(motions.resolve()),
+                              "teacher_run": str(teacher_run.resolve()), "train": to_dict(cfg),
+                              "teacher_train": meta["train"]})
+    return student
+
+
+def resume(run_path: Path, max_iterations: int | None = None,
+           time_limit: float | None = None) -> Trainer:
+    """Continue a teacher or student run exactly where its last checkpoint left it."""
+    run = RunDir(run_path)
+    meta = run.read_config()
+    cfg = _limits(from_dict(TrainConfig, meta["train"]), max_iterations, time_limit)
+    clips = load_library_clips(Path(meta["motions"]))
+    state = run.load_checkpoint()
+    if meta["kind"] == "student":
+        teacher_cfg = from_dict(TrainConfig, meta["teacher_train"])
+        trainer: Trainer = Distiller(cfg, teacher_cfg, RunDir(meta["teacher_run"])
+                                     .load_checkpoint(), clips, run_path)
+    else:
+        trainer = Trainer(cfg, clips, run_path)
+    trainer.load_state_dict(state)
+    return trainer

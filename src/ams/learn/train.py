@@ -1,0 +1,205 @@
+"""`ams train`: the PPO teacher (rsl-rl's PPO) with adaptive sampling and adaptive reward
+shaping, in one run folder, resumable exactly and interruptible with a checkpoint."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import time
+from pathlib import Path
+
+import torch
+from rsl_rl.algorithms import PPO
+from torch.utils.tensorboard import SummaryWriter
+
+from ams.errors import AmsError
+from ams.learn.adaptive_sampling import MotionOutcomes, update_probabilities
+from ams.learn.config import TrainConfig, to_dict
+from ams.learn.reward_shaping import ErrorTable, update_sigma
+from ams.learn.rundir import RunDir
+from ams.learn.vecenv import RslEnv
+from ams.motion.clip import Clip
+from ams.motion.library import Library
+from ams.robot import load_robot
+from ams.task.env import TrackingEnv
+
+
+def load_library_clips(path: Path, splits: tuple[str, ...] = ("train",)) -> list[Clip]:
+    library = Library.open(path)
+    names = sorted(n for n, e in library.entries.items() if e.split in splits)
+    if not names:
+        raise AmsError(f"{path}: no clips in split(s) {', '.join(splits)}")
+    return [library.load(n) for n in names]
+
+
+def ppo_cfg(cfg: TrainConfig) -> dict:
+    """rsl-rl's configuration dictionary for PPO on the teacher observations."""
+    p = cfg.ppo
+    model = {"class_name": "rsl_rl.models.MLPModel", "hidden_dims": list(p.hidden_dims),
+             "activation": p.activation, "obs_normalization": True}
+    return {
+        "num_steps_per_env": p.num_steps_per_env,
+        "obs_groups": {"actor": ["teacher"], "critic": ["teacher"]},
+        "multi_gpu": None,
+        "algorithm": {
+            "class_name": "rsl_rl.algorithms.PPO", "learning_rate": p.learning_rate,
+            "schedule": p.schedule, "desired_kl": p.desired_kl,
+            "num_learning_epochs": p.num_learning_epochs, "num_mini_batches": p.num_mini_batches,
+            "entropy_coef": p.entropy_coef, "gamma": p.gamma, "lam": p.lam,
+            "clip_param": p.clip_param, "value_loss_coef": p.value_loss_coef,
+            "max_grad_norm": p.max_grad_norm,
+        },
+        "actor": {**model, "distribution_cfg": {
+            "class_name": "rsl_rl.modules.GaussianDistribution", "init_std": p.init_std}},
+        "critic": dict(model),
+    }
+
+
+class Trainer:
+    """Owns the environment, the algorithm and the adaptive state of one run."""
+
+    def __init__(self, cfg: TrainConfig, clips: list[Clip], out: Path):
+        self.cfg = cfg
+        self.run = RunDir(out)
+        torch.manual_seed(cfg.seed)
+        robot = load_robot(cfg.task.robot)
+        self.env = TrackingEnv(cfg.task, robot, clips, cfg.num_envs, seed=cfg.seed)
+        self.venv = RslEnv(self.env)
+        with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models
+            self.alg = self.build_algorithm()
+        self.iteration = 0
+        self.outcomes = MotionOutcomes(self.env.num_motions)
+        self.errors = ErrorTable({k: tuple(v.shape) for k, v in self.env.sigma.items()})
+        self.sigma_defaults = {t.name: float(t.sigma) for t in self.env.terms
+                               if t.sigma is not None}
+        self.motion_names = self.env.bank.names
+
+    def build_algorithm(self):
+        return PPO.construct_algorithm(self.venv.get_observations(), self.venv,
+                                       ppo_cfg(self.cfg), "cpu")
+
+    # -- state ---------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        return {
+            "algorithm": self.alg.save(), "learning_rate": self.alg.learning_rate,
+            "iteration": self.iteration, "sampling_probs": self.env.sampling_probs.clone(),
+            "sigma": {k: v.clone() for k, v in self.env.sigma.items()},
+            "outcomes": self.outcomes.state_dict(), "errors": self.errors.state_dict(),
+            "motion_names": self.motion_names, "env_generator": self.env.generator.get_state(),
+            "torch_rng": torch.get_rng_state(), "config": to_dict(self.cfg),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        if state["motion_names"] != self.motion_names:
+            raise AmsError("the library's clips differ from the run's; resume with the same "
+                           "--motions")
+        self.alg.load(state["algorithm"], None, strict=True)
+        self.alg.learning_rate = state["learning_rate"]
+        for group in self.alg.optimizer.param_groups:
+            group["lr"] = state["learning_rate"]
+        self.iteration = state["iteration"]
+        self.env.sampling_probs = state["sampling_probs"].clone()
+        for key, value in state["sigma"].items():
+            self.env.sigma[key] = value.clone()
+        self.outcomes.load_state_dict(state["outcomes"])
+        self.errors.load_state_dict(state["errors"])
+        self.env.generator.set_state(state["env_generator"])
+        torch.set_rng_state(state["torch_rng"])
+
+    def save(self) -> Path:
+        return self.run.save_checkpoint(self.state_dict(), self.iteration)
+
+    # -- adaptive learning ---------------------------------------------------------------
+    def _adapt(self) -> dict[str, float]:
+        logs: dict[str, float] = {}
+        it = self.iteration
+        sampling, shaping = self.cfg.adaptive_sampling, self.cfg.reward_shaping
+        if sampling and it % sampling.interval == 0:
+            seen, failed, e_mean, e_max = self.outcomes.summary(sampling.fail_rate)
+            if seen.any():
+                self.env.sampling_probs = update_probabilities(
+                    self.env.sampling_probs, failed, e_mean, e_max, seen, sampling)
+            self.outcomes = MotionOutcomes(self.env.num_motions)
+        if shaping and it % shaping.interval == 0:
+            update_sigma(self.env.sigma, self.sigma_defaults, self.errors, shaping)
+            self.errors.clear()
+        p = self.env.sampling_probs
+        logs["Adaptive/sampling_entropy"] = float(-(p * p.clamp(min=1e-12).log()).sum()
+                                                  / math.log(max(len(p), 2)))
+        logs["Adaptive/sampling_max_prob"] = float(p.max())
+        for name, table in self.env.sigma.items():
+            logs[f"Sigma/{name}_mean"] = float(table.mean())
+            logs[f"Sigma/{name}_min"] = float(table.min())
+        return logs
+
+    # -- the loop ------------------------------------------------------------------------
+    def iterate(self) -> dict[str, float]:
+        """One PPO iteration: rollout, update, adaptive learning; returns its scalars."""
+        start = time.perf_counter()
+        obs = self.venv.get_observations()
+        term_sums: dict[str, float] = {}
+        steps = self.cfg.ppo.num_steps_per_env
+        self.alg.train_mode()
+        with torch.no_grad():
+            for _ in range(steps):
+                actions = self.alg.act(obs)
+                motion = self.env.motion.clone()
+                obs, rewards, dones, extras = self.venv.step(actions)
+                self.alg.process_env_step(obs, rewards, dones, extras)
+                self.errors.add(motion, self.env.info.errors)
+                for name, value in self.env.info.terms.items():
+                    term_sums[name] = term_sums.get(name, 0.0) + float(value.mean())
+            self.alg.compute_returns(obs)
+        collect = time.perf_counter() - start
+        losses = self.alg.update()
+        finished = list(self.env.episode_records)
+        self.env.episode_records.clear()
+        for rec in finished:
+            self.outcomes.add(rec.motion, rec.failed, rec.mean_error, rec.max_error)
+        self.iteration += 1
+        logs = {f"Loss/{k}": float(v) for k, v in losses.items()}
+        logs.update({f"Reward/{k}": v / steps for k, v in term_sums.items()})
+        logs["Reward/total"] = sum(term_sums.values()) / steps
+        if finished:
+            logs["Episode/success"] = sum(not r.failed for r in finished) / len(finished)
+            logs["Episode/mean_error_m"] = sum(r.mean_error for r in finished) / len(finished)
+            logs["Episode/max_error_m"] = max(r.max_error for r in finished)
+            logs["Episode/length_s"] = sum(r.frames for r in finished) / len(finished) * \
+                self.env.step_dt
+        logs["Perf/steps_per_s"] = steps * self.env.num_envs / (time.perf_counter() - start)
+        logs["Perf/collect_s"] = collect
+        logs["Policy/learning_rate"] = float(self.alg.learning_rate)
+        if self.alg.get_policy().distribution is not None:
+            logs["Policy/action_std"] = float(self.alg.get_policy().output_std.detach().mean())
+        logs.update(self._adapt())
+        return logs
+
+    def train(self, progress=None) -> str:
+        """Run until max_iterations or the time limit; Ctrl-C saves and stops cleanly.
+        Returns why it stopped."""
+        cfg = self.cfg
+        writer = SummaryWriter(str(self.run.tensorboard), purge_step=self.iteration)
+        deadline = time.monotonic() + cfg.time_limit_min * 60 if cfg.time_limit_min else None
+        reason = "max_iterations"
+        try:
+            while self.iteration < cfg.max_iterations:
+                if deadline and time.monotonic() > deadline:
+                    reason = "time_limit"
+                    break
+                logs = self.iterate()
+                for key, value in logs.items():
+                    writer.add_scalar(key, value, self.iteration)
+                self.run.append_metrics({"iteration": self.iteration, **logs})
+                if progress:
+                    progress(self.iteration, logs)
+                if self.iteration % cfg.save_interval == 0:
+                    self.save()
+        except KeyboardInterrupt:
+            reason = "interrupted"
+        finally:
+            self.save()
+            self.run.write_adaptive(self.motion_names, self.env.sampling_probs, self.env.sigma)
+            writer.close()
+            self.env.close()
+        return reason

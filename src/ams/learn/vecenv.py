@@ -1,0 +1,40 @@
+"""The tracking environment as rsl-rl's VecEnv (observation groups in a TensorDict)."""
+
+from __future__ import annotations
+
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from ams.task.env import TrackingEnv
+
+
+class RslEnv(VecEnv):
+    def __init__(self, env: TrackingEnv):
+        self.env = env
+        self.num_envs = env.num_envs
+        self.num_actions = env.num_actions
+        self.max_episode_length = env.max_episode_steps
+        self.device = "cpu"
+        self.cfg = {}
+        self._obs = env.reset()
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:  # type: ignore[override]
+        return self.env.episode_step
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        self.env.episode_step[:] = value
+
+    def _pack(self, obs: dict[str, torch.Tensor]) -> TensorDict:
+        return TensorDict(obs, batch_size=[self.num_envs])
+
+    def get_observations(self) -> TensorDict:
+        return self._pack(self._obs)
+
+    def step(self, actions: torch.Tensor):
+        obs, rewards, dones, info = self.env.step(actions)
+        self._obs = obs
+        extras = {"time_outs": info.time_outs.float(), "log": {}}
+        return self._pack(obs), rewards, dones.long(), extras

@@ -1,0 +1,101 @@
+"""Adaptive sampling and adaptive reward shaping on hand-built error tables."""
+
+import pytest
+import torch
+
+from ams.learn.adaptive_sampling import (
+    AdaptiveSamplingConfig,
+    MotionOutcomes,
+    adjustment,
+    update_probabilities,
+)
+from ams.learn.reward_shaping import ErrorTable, RewardShapingConfig, update_sigma
+
+CFG = AdaptiveSamplingConfig(gamma_fail=2.0, beta_min=1.2, beta_max=2.0, alpha_min=0.5,
+                             alpha_max=0.9, w_mean=0.5, w_max=0.5, min_prob_factor=0.1)
+
+
+def _update(p, failed, e_mean, e_max, seen=None, cfg=CFG):
+    n = len(p)
+    seen = torch.ones(n, dtype=torch.bool) if seen is None else torch.tensor(seen)
+    return update_probabilities(torch.tensor(p), torch.tensor(failed), torch.tensor(e_mean),
+                                torch.tensor(e_max), seen, cfg)
+
+
+def test_adjustment_follows_the_paper_piecewise_rule():
+    e = torch.tensor([0.0, 0.1, 0.25, 0.4, 0.5])  # min, below τ_good, middle, above τ_poor, max
+    f = adjustment(e, tau_poor=0.3, tau_good=0.2, e_max=0.5, e_min=0.0, cfg=CFG)
+    # e = e_min: r_good = 1 → α_min; e = 0.1: r_good = 0.5 → α_min + (α_max − α_min)·0.5
+    assert f[0] == pytest.approx(0.5) and f[1] == pytest.approx(0.7)
+    assert f[2] == 1.0
+    # e = 0.4: r_poor = 0.5 → β_min + (β_max − β_min)·0.5; e = e_max → β_max
+    assert f[3] == pytest.approx(1.6) and f[4] == pytest.approx(2.0)
+
+
+def test_update_on_a_hand_built_table():
+    # Five successful motions with errors 1..5 (mean and max alike) and one failure.
+    errors = [1.0, 2.0, 3.0, 4.0, 5.0, 9.0]
+    failed = [False] * 5 + [True]
+    p = _update([1 / 6] * 6, failed, errors, errors)
+    # τ_good = P25 = 2, τ_poor = P75 = 4 over the successful 1..5.
+    g = torch.tensor([0.5, 1.0, 1.0, 1.0, 2.0, 2.0])  # motion 0: α_min, 4: β_max, 5: γ_fail
+    expected = g / g.sum()
+    expected = expected.clamp(min=0.1 / 6)
+    expected = expected / expected.sum()
+    torch.testing.assert_close(p, expected.float())
+    assert p.sum() == pytest.approx(1.0)
+
+
+def test_ties_leave_probabilities_unchanged():
+    p = _update([0.25] * 4, [False] * 4, [0.3] * 4, [0.6] * 4)
+    torch.testing.assert_close(p, torch.full((4,), 0.25))
+
+
+def test_all_failed_keeps_the_distribution():
+    p = _update([0.1, 0.2, 0.7], [True] * 3, [1.0, 2.0, 3.0], [1.0, 2.0, 3.0])
+    torch.testing.assert_close(p, torch.tensor([0.1, 0.2, 0.7]))
+
+
+def test_single_motion_library_stays_at_one():
+    for failed in (True, False):
+        assert _update([1.0], [failed], [0.2], [0.4]).tolist() == [1.0]
+
+
+def test_minimum_probability_floor_and_unseen_motions():
+    cfg = AdaptiveSamplingConfig(gamma_fail=100.0, min_prob_factor=0.5)
+    p = _update([0.5, 0.5, 0.0], [True, False, False], [1.0, 1.0, 1.0], [1.0, 1.0, 1.0],
+                seen=[True, True, False], cfg=cfg)
+    # [0.5·100, 0.5, 0] normalised, clamped to p_min = 0.5/3, renormalised (paper order).
+    raw = torch.tensor([50.0, 0.5, 0.0]) / 50.5
+    clamped = raw.clamp(min=0.5 / 3)
+    torch.testing.assert_close(p, clamped / clamped.sum())
+    assert p[1] == p[2] > 0  # the unseen motion is floored, never dropped
+
+
+def test_motion_outcomes_summarise_episodes():
+    outcomes = MotionOutcomes(3)
+    outcomes.add(0, failed=True, mean_error=0.3, max_error=0.6)
+    outcomes.add(0, failed=False, mean_error=0.1, max_error=0.2)
+    outcomes.add(0, failed=True, mean_error=0.2, max_error=0.9)
+    outcomes.add(1, failed=False, mean_error=0.05, max_error=0.1)
+    seen, failed, e_mean, e_max = outcomes.summary(fail_rate=0.5)
+    assert seen.tolist() == [True, True, False] and failed.tolist() == [True, False, False]
+    assert e_mean[0] == pytest.approx(0.2) and e_max[0] == pytest.approx(0.9)
+
+
+def test_sigma_moves_by_ema_per_motion_within_bounds():
+    sigma = {"body_pos": torch.full((3, 2), 0.09)}
+    table = ErrorTable({"body_pos": (3, 2)})
+    motion = torch.tensor([0, 0, 2])
+    table.add(motion, {"body_pos": torch.tensor([[0.01, 0.03], [0.03, 0.05], [1.0, 1.0]])})
+    cfg = RewardShapingConfig(alpha=0.5, min_scale=0.1, max_scale=1.0)
+    update_sigma(sigma, {"body_pos": 0.09}, table, cfg)
+    # motion 0: mean err (0.02, 0.04) → 0.5·0.09 + 0.5·err
+    torch.testing.assert_close(sigma["body_pos"][0], torch.tensor([0.055, 0.065]))
+    assert sigma["body_pos"][1].tolist() == pytest.approx([0.09, 0.09])  # unseen: unchanged
+    assert sigma["body_pos"][2].tolist() == pytest.approx([0.09, 0.09])  # capped at the preset
+    for _ in range(50):
+        table.clear()
+        table.add(torch.tensor([0]), {"body_pos": torch.zeros(1, 2)})
+        update_sigma(sigma, {"body_pos": 0.09}, table, cfg)
+    assert sigma["body_pos"][0].tolist() == pytest.approx([0.009, 0.009])  # floor 0.1 × 0.09

@@ -1,0 +1,108 @@
+"""PPO teacher and DAgger student runs at the smallest useful size."""
+
+import json
+import math
+
+import pytest
+import torch
+
+from ams.learn import session
+from ams.learn.rundir import RunDir
+from ams.motion.library import Library
+from ams.task.motions import standing_reference
+
+from .conftest import run_ams
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory, g1_23):
+    root = tmp_path_factory.mktemp("lib")
+    lib = Library(root)
+    lib.add(standing_reference(g1_23, 2.0))
+    balance = standing_reference(g1_23, 1.5)
+    balance.name, balance.source, balance.support_foot = "balance", "synthetic", "left"
+    lib.add(balance)
+    lib.save()
+    return root
+
+
+def _small(**extra):
+    return {"num_envs": 4, "max_iterations": 2, "seed": 3, **extra}
+
+
+@pytest.fixture(scope="module")
+def teacher_run(library, tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "teacher"
+    trainer = session.new_teacher("ams", library, out, **_small())
+    trainer.cfg.save_interval = 1
+    trainer.cfg.adaptive_sampling.interval = 1
+    trainer.cfg.reward_shaping.interval = 1
+    assert trainer.train() == "max_iterations"
+    return out
+
+
+def test_ppo_iterations_write_losses_checkpoints_and_events(teacher_run):
+    rows = [json.loads(line) for line in (teacher_run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [1, 2]
+    for row in rows:
+        for key in ("Loss/value", "Loss/surrogate", "Reward/total", "Reward/body_pos",
+                    "Adaptive/sampling_entropy", "Sigma/body_pos_mean", "Perf/steps_per_s"):
+            assert math.isfinite(row[key]), key
+    assert (teacher_run / "checkpoints" / "model_000002.pt").exists()
+    assert list((teacher_run / "tensorboard").glob("events.out.tfevents.*"))
+    config = json.loads((teacher_run / "config.json").read_text())
+    assert config["kind"] == "teacher" and config["train"]["preset"] == "ams"
+    adaptive = json.loads((teacher_run / "adaptive_state.json").read_text())
+    assert sum(m["sampling_prob"] for m in adaptive["motions"]) == pytest.approx(1.0)
+
+
+def test_resume_continues_iterations_and_adaptive_state(teacher_run, tmp_path):
+    state = RunDir(teacher_run).load_checkpoint()
+    trainer = session.resume(teacher_run, max_iterations=3)
+    assert trainer.iteration == 2
+    torch.testing.assert_close(trainer.env.sampling_probs, state["sampling_probs"])
+    for key, table in state["sigma"].items():
+        torch.testing.assert_close(trainer.env.sigma[key], table)
+    assert trainer.alg.learning_rate == state["learning_rate"]
+    normaliser = trainer.alg.get_policy().obs_normalizer
+    saved = state["algorithm"]["actor_state_dict"]
+    torch.testing.assert_close(normaliser._mean, saved["obs_normalizer._mean"])
+    assert trainer.train() == "max_iterations" and trainer.iteration == 3
+
+
+def test_ctrl_c_saves_a_checkpoint(library, tmp_path):
+    trainer = session.new_teacher("no-adaptive", library, tmp_path / "run", **_small(
+        max_iterations=50))
+
+    def interrupt(iteration, logs):
+        raise KeyboardInterrupt
+
+    assert trainer.train(interrupt) == "interrupted"
+    assert RunDir(tmp_path / "run").load_checkpoint()["iteration"] == 1
+
+
+def test_dagger_loss_falls_on_a_fixed_batch(teacher_run, tmp_path):
+    student = session.new_student(teacher_run, tmp_path / "student", **_small())
+    alg, venv = student.alg, student.venv
+    batch, obs = [], venv.get_observations()
+    with torch.no_grad():
+        for _ in range(student.cfg.ppo.num_steps_per_env):
+            batch.append(obs)
+            obs, *_ = venv.step(alg.act(obs))
+    losses = []
+    for _ in range(8):
+        with torch.no_grad():
+            for obs in batch:
+                alg.act(obs)
+                alg.process_env_step(obs, torch.zeros(4), torch.zeros(4, dtype=torch.long), {})
+        losses.append(alg.update()["behavior"])
+    assert losses[-1] < 0.5 * losses[0], losses
+
+
+def test_cli_errors_are_one_line(library, tmp_path):
+    result = run_ams("train", "--motions", library, "--out", tmp_path / "r", "--preset", "best")
+    assert result.returncode == 2 and "unknown preset 'best'" in result.stderr
+    result = run_ams("train", "--resume", tmp_path / "nothing")
+    assert result.returncode == 2 and "not a run folder" in result.stderr
+    result = run_ams("distill", "--teacher", library, "--out", tmp_path / "s")
+    assert result.returncode == 2 and "not a run folder" in result.stderr
