@@ -1,0 +1,89 @@
+"""Generator settings: sampling ranges, cost weights and support rectangles in one dataclass.
+
+Defaults follow the public AMS generator (DESIGN.md), retimed to the library's 50 fps.
+Weights multiply squared errors (cost = Σ w·‖e‖²), as in the public generator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    # Timing: the optimised init→target segment, then a hold, then the segment reversed.
+    fps: float = 50.0
+    frames: int = 100  # init→target segment (2 s, like 60 frames at 30 fps)
+    shift_fraction: float = 1.0 / 3.0  # first part: pelvis over the support foot
+    hold_frames: int = 50
+    reverse: bool = True
+
+    # Sampling (metres, relative to the support foot's sole; y points to the swing side).
+    swing_x: tuple[float, float] = (-0.4, 0.6)
+    swing_abs_y: tuple[float, float] = (0.1, 0.4)
+    swing_z: tuple[float, float] = (0.1, 1.0)
+    swing_rot: tuple[float, float, float] = (0.3, 0.5, 0.5)  # max |roll|, |pitch|, |yaw| rad
+    pelvis_height: tuple[float, float] = (0.30, 0.80)
+    knee_bend: tuple[float, float] = (0.3, 1.0)  # initial knee angle (rad); hips/ankles follow
+    stance_roll: tuple[float, float] = (-0.05, 0.10)  # initial hip roll outwards (rad)
+    upper_body_scale: float = 0.35  # upper-body joints ~ U(limits shrunk to this fraction)
+
+    # Stage-1 weights.
+    w_support_pos: float = 2.0e4  # public: 600; ours must keep drift < 5 mm
+    w_support_rot: float = 5.0e3  # public: 300
+    w_swing_pos: float = 10.0
+    w_swing_rot: float = 0.2
+    w_swing_final: float = 1000.0  # swing position at the end, ramped up over the swing
+    w_pelvis_pos: tuple[float, float, float] = (5.0, 5.0, 100.0)  # public z: 20
+    w_pelvis_rot: float = 2.0
+    w_limits: float = 1.0e4  # public: 500
+    w_rest: float = 0.5
+    w_vel: float = 5.0
+    w_acc: float = 10.0
+    w_ground: float = 1.0e5
+    ground_margin_m: float = 0.002
+    w_self: float = 500.0  # body–body clearance (the G1's capsules), not in the public generator
+    self_clearance_m: float = 0.005
+    self_margin_m: float = 0.02  # contacts this close are reported to the optimiser
+    self_contacts: int = 8  # rows per frame (fixed shape): the deepest contacts
+
+    # Stage-2 additions.
+    w_com: float = 50.0
+    w_balance: float = 2.0e4
+
+    # Support rectangle: centre = support ankle + offset in x; half-sizes.
+    rect_offset_x: float = 0.03
+    rect_opt: tuple[float, float] = (0.06, 0.03)
+    rect_val: tuple[float, float] = (0.10, 0.035)
+    epsilon: float = 0.005
+
+    # Solver.
+    stage1_iters: int = 15
+    stage2_iters: int = 25
+    tol: float = 1e-4
+
+    # Acceptance beyond balance.
+    target_tolerance_m: float = 0.05  # swing foot to its target at the end of the segment
+    drift_tolerance_m: float = 0.005  # support foot
+    floor_tolerance_m: float = 0.005  # penetration of any collision geom
+    self_tolerance_m: float = 0.01  # body–body penetration
+    limit_violation_rad: float = 0.02  # larger optimiser violations are rejected, not clipped
+    velocity_scale: float = 1.0  # joint speeds must stay below this × the motor limits
+
+    @property
+    def shift_frames(self) -> int:
+        return max(1, round(self.frames * self.shift_fraction))
+
+
+def layout_config(fps: float = 50.0, segment_s: float = 2.0, hold_s: float = 1.0,
+                  reverse: bool = True, **overrides: object) -> SynthConfig:
+    """Defaults retimed to ``fps``: the segment and hold keep their durations in seconds."""
+    from ams.errors import AmsError
+
+    if not (fps > 0 and segment_s > 0 and hold_s >= 0):
+        raise AmsError("--fps and --segment-s must be positive and --hold-s ≥ 0")
+    frames = round(segment_s * fps)
+    if frames < 6:
+        raise AmsError(f"the init→target part needs at least 6 frames, got {frames}")
+    return SynthConfig(fps=fps, frames=frames, hold_frames=round(hold_s * fps), reverse=reverse,
+                       **overrides)  # type: ignore[arg-type]

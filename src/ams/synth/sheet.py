@@ -1,0 +1,65 @@
+"""A PNG contact sheet of a few clips: side and top views with skeleton, CoM track and the
+validation rectangle, because people look rather than read."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+
+from ams.motion.clip import Clip  # noqa: E402
+from ams.robot import load_robot  # noqa: E402
+from ams.robot.kinematics import forward_kinematics  # noqa: E402
+from ams.synth.config import SynthConfig  # noqa: E402
+
+
+def _skeleton(ax, points: np.ndarray, parents: np.ndarray, dims: tuple[int, int], color: str,
+              alpha: float) -> None:
+    for child, parent in enumerate(parents):
+        if parent >= 0:
+            ax.plot(points[[parent, child], dims[0]], points[[parent, child], dims[1]], "-",
+                    color=color, lw=1.2, alpha=alpha)
+
+
+def contact_sheet(clips: list[Clip], path: Path, cfg: SynthConfig | None = None) -> Path:
+    """Two panels per clip (side x–z, top x–y); the key frames fade from start to target."""
+    cfg = cfg or SynthConfig()
+    rows = max(1, len(clips))
+    fig, axes = plt.subplots(rows, 2, figsize=(8, 3.2 * rows), squeeze=False)
+    for row, clip in enumerate(clips):
+        robot = load_robot(clip.robot)
+        model = robot.model
+        parents = np.array([model.body_parentid[b] - 1 for b in range(1, model.nbody)])
+        kin = forward_kinematics(robot, clip.root_pos, clip.root_quat, clip.joint_pos)
+        sup = 0 if clip.support_foot == "left" else 1
+        ankle = clip.body_pos_w[0, robot.body_index(robot.foot_bodies[sup])]
+        target = min(cfg.frames, clip.frames) - 1
+        keys = np.linspace(0, target, 4).astype(int)
+        for col, dims, title in ((0, (0, 2), "side (x–z)"), (1, (0, 1), "top (x–y)")):
+            ax = axes[row, col]
+            for k, t in enumerate(keys):
+                _skeleton(ax, clip.body_pos_w[t], parents, dims, "tab:blue",
+                          0.25 + 0.75 * k / max(len(keys) - 1, 1))
+            ax.plot(kin.com[:, dims[0]], kin.com[:, dims[1]], "-", color="tab:red", lw=1.5,
+                    label="CoM")
+            if col == 1:
+                half = np.array(cfg.rect_val)
+                centre = ankle[:2] + np.array([cfg.rect_offset_x, 0.0])
+                ax.add_patch(Rectangle(tuple(centre - half), *(2 * half), fill=False,
+                                       color="tab:green", lw=1.5, label="support"))
+            else:
+                ax.axhline(0.0, color="0.5", lw=0.8)
+            ax.set_aspect("equal")
+            ax.set_title(f"{clip.name} · {clip.support_foot} support · {title}", fontsize=7)
+            ax.tick_params(labelsize=6)
+        axes[row, 1].legend(fontsize=6, loc="upper right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
