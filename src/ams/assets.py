@@ -69,7 +69,19 @@ HOLOSOMA_CLIPS = WheelAsset(
     license_member="holosoma-0.0.3.dist-info/licenses/LICENSE",
 )
 
-ALL_ASSETS = (G1_MODELS, HOLOSOMA_CLIPS)
+# Human joint-position demos for retargeting: MoCap climbing .npy (53 joints, Z-up, 120 fps)
+# and OMOMO/InterMimic .pt (SMPL-H joints, 30 fps). The wheel ships no licence file; its
+# METADATA (kept as LICENSE) carries the licence field.
+HOLOSOMA_RETARGETING = WheelAsset(
+    key="holosoma-retargeting-0.1.0",
+    package="holosoma-retargeting",
+    version="0.1.0",
+    sha256="3dcdcc06c6705c091478808024298dfcc684d9eb49e890cc6b11fc03fa246cb4",
+    member_prefix="holosoma_retargeting/demo_data/",
+    license_member="holosoma_retargeting-0.1.0.dist-info/METADATA",
+)
+
+ALL_ASSETS = (G1_MODELS, HOLOSOMA_CLIPS, HOLOSOMA_RETARGETING)
 
 
 def sha256_file(path: Path) -> str:

@@ -1,0 +1,194 @@
+"""Feasibility filter: which frames of a retargeted clip the G1 cannot follow, and why.
+
+Each rule is a per-frame boolean computed from the robot's own kinematics (MuJoCo geoms of
+the scene model), not from the human. The clip is cut into its clean stretches (each at
+least ``min_keep_s``);
+the report names every rule that fired and the frame ranges it fired on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from ams.robot import Robot
+
+
+@dataclass(frozen=True)
+class Rules:
+    """Thresholds, in SI units; defaults follow the issue's quality targets."""
+
+    limit_margin_rad: float = 0.01
+    limit_hold_s: float = 0.5  # saturated at a limit for longer than this
+    speed_factor: float = 1.0  # times the actuator velocity limit
+    penetration_m: float = 0.01
+    contact_float_m: float = 0.01  # a foot labelled in contact must be this close
+    airborne_m: float = 0.05
+    airborne_s: float = 0.6  # longer than a jump's flight
+    root_low_ratio: float = 0.45  # of the default pelvis height
+    body_ground_m: float = 0.02  # a non-foot geom this close to the floor
+    upright_deg: float = 75.0  # lying, crawling, upside down; not bending to lift a box
+    # The G1 collision primitives are inflated (hip capsule radius 6 cm, hand 3.5 cm), and
+    # the IK keeps them apart only to first order: a few centimetres of overlap is a graze.
+    self_penetration_m: float = 0.05
+    tracking_m: float = 0.10  # hands and soles
+    margin_frames: int = 2
+    min_keep_s: float = 1.0
+
+
+@dataclass
+class Measures:
+    """Per-frame kinematic quantities the rules read (T frames)."""
+
+    sole_z: np.ndarray  # (T, 2)
+    lowest_foot: np.ndarray  # (T,) lowest point of any foot geom
+    lowest_body: np.ndarray  # (T,) lowest point of any other collision geom
+    tilt_deg: np.ndarray  # (T,) torso z-axis from vertical
+    pelvis_z: np.ndarray
+    self_depth: np.ndarray  # (T,) deepest new self-contact
+    ee_error: np.ndarray  # (T, 4) left/right wrist, left/right sole
+
+
+@dataclass
+class Report:
+    """What the filter decided for one clip: the clean segments kept and the rules fired."""
+
+    frames: int
+    segments: list[tuple[int, int]]  # [start, stop) runs kept, each at least min_keep_s
+    fired: dict[str, list[tuple[int, int]]] = field(default_factory=dict)
+
+    @property
+    def kept(self) -> int:
+        return sum(b - a for a, b in self.segments)
+
+    @property
+    def kept_mask(self) -> np.ndarray:
+        mask = np.zeros(self.frames, dtype=bool)
+        for a, b in self.segments:
+            mask[a:b] = True
+        return mask
+
+    @property
+    def status(self) -> str:
+        if self.kept == 0:
+            return "rejected"
+        return "ok" if self.kept == self.frames else "trimmed"
+
+    def reason(self) -> str:
+        if not self.fired:
+            return "ok"
+        parts = [f"{rule} ({_ranges(spans)})" for rule, spans in self.fired.items()]
+        return f"{self.status}: " + "; ".join(parts)
+
+    def to_json(self) -> dict:
+        return {"frames": self.frames, "segments": [list(s) for s in self.segments],
+                "status": self.status,
+                "fired": {k: [list(s) for s in v] for k, v in self.fired.items()}}
+
+
+def _ranges(spans: list[tuple[int, int]], most: int = 3) -> str:
+    text = ", ".join(f"{a}-{b - 1}" if b - a > 1 else str(a) for a, b in spans[:most])
+    return text + (f" +{len(spans) - most} more" if len(spans) > most else "")
+
+
+def spans(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) runs of True."""
+    padded = np.concatenate([[False], mask, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(padded))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def _long_runs(mask: np.ndarray, frames: int) -> np.ndarray:
+    out = np.zeros_like(mask)
+    for a, b in spans(mask):
+        if b - a > frames:
+            out[a:b] = True
+    return out
+
+
+def measure(robot: Robot, model: mujoco.MjModel, qpos: np.ndarray,
+            ee_targets: np.ndarray) -> Measures:
+    """Kinematics of every frame on ``model`` (the robot scene with the IK's wrist sites)."""
+    data = mujoco.MjData(model)
+    geoms = [g for g in range(model.ngeom) if model.geom(g).name.endswith("_collision")]
+    foot = np.array([model.geom(g).name.split("_")[1].startswith("foot") for g in geoms])
+    floor = model.geom("floor").id
+    soles = [model.site(s).id for s in robot.foot_sites]
+    wrists = [model.site("ams_left_wrist").id, model.site("ams_right_wrist").id]
+    torso = model.body("torso_link").id
+    radius = model.geom_size[geoms, 0]
+    half = np.where(model.geom_type[geoms] == mujoco.mjtGeom.mjGEOM_CAPSULE,
+                    model.geom_size[geoms, 1], 0.0)
+    # Self-contacts present in the default pose are part of the model, not of the motion.
+    data.qpos[:] = qpos[0]
+    data.qpos[7:] = 0.0
+    base_pairs = _self_pairs(model, data, floor, -np.inf)
+    frames = len(qpos)
+    out = Measures(np.empty((frames, 2)), np.empty(frames), np.empty(frames),
+                   np.empty(frames), qpos[:, 2].copy(), np.zeros(frames), np.empty((frames, 4)))
+    for t in range(frames):
+        data.qpos[:] = qpos[t]
+        mujoco.mj_kinematics(model, data)
+        axis_z = data.geom_xmat[geoms, 8]
+        low = data.geom_xpos[geoms, 2] - np.abs(axis_z) * half - radius
+        out.lowest_foot[t] = low[foot].min()
+        out.lowest_body[t] = low[~foot].min()
+        out.sole_z[t] = data.site_xpos[soles, 2]
+        out.tilt_deg[t] = np.degrees(np.arccos(np.clip(data.xmat[torso, 8], -1.0, 1.0)))
+        ee = np.concatenate([data.site_xpos[wrists], data.site_xpos[soles]])
+        out.ee_error[t] = np.linalg.norm(ee - ee_targets[t], axis=-1)
+        mujoco.mj_collision(model, data)
+        depths = [-data.contact[i].dist for i in range(data.ncon)
+                  if floor not in data.contact[i].geom
+                  and tuple(sorted(data.contact[i].geom)) not in base_pairs]
+        out.self_depth[t] = max(depths, default=0.0)
+    return out
+
+
+def _self_pairs(model: mujoco.MjModel, data: mujoco.MjData, floor: int,
+                depth: float) -> set[tuple[int, int]]:
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_collision(model, data)
+    return {tuple(sorted(data.contact[i].geom)) for i in range(data.ncon)
+            if floor not in data.contact[i].geom and -data.contact[i].dist > depth}
+
+
+def evaluate(robot: Robot, joint_pos: np.ndarray, joint_vel: np.ndarray, contacts: np.ndarray,
+             m: Measures, fps: float, rules: Rules | None = None) -> Report:
+    """Apply every rule; keep every clean stretch of at least ``min_keep_s``."""
+    rules = rules or Rules()
+    low, high = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+    at_limit = (joint_pos < low + rules.limit_margin_rad) | (joint_pos > high -
+                                                             rules.limit_margin_rad)
+    hold = int(round(rules.limit_hold_s * fps))
+    saturated = np.zeros(len(joint_pos), dtype=bool)
+    for j in range(joint_pos.shape[1]):
+        saturated |= _long_runs(at_limit[:, j], hold)
+    airborne = _long_runs(m.sole_z.min(axis=1) > rules.airborne_m,
+                          int(round(rules.airborne_s * fps)))
+    floating = (contacts & (m.sole_z > rules.contact_float_m)).any(axis=1)
+    checks = {
+        "joint_limit_saturated": saturated,
+        "joint_speed": (np.abs(joint_vel) > rules.speed_factor * robot.velocity_limit).any(1),
+        "ground_penetration": np.minimum(m.lowest_foot, m.lowest_body) < -rules.penetration_m,
+        "floating_contact_foot": floating,
+        "airborne_too_long": airborne,
+        "root_too_low": m.pelvis_z < rules.root_low_ratio * robot.default_root_pos[2],
+        "body_on_ground": m.lowest_body < rules.body_ground_m,
+        "not_upright": m.tilt_deg > rules.upright_deg,
+        "self_penetration": m.self_depth > rules.self_penetration_m,
+        "tracking_error": (m.ee_error > rules.tracking_m).any(axis=1),
+    }
+    fired = {name: spans(mask) for name, mask in checks.items() if mask.any()}
+    bad = np.zeros(len(joint_pos), dtype=bool)
+    for mask in checks.values():
+        bad |= mask
+    grown = bad.copy()
+    for shift in range(1, rules.margin_frames + 1):
+        grown[shift:] |= bad[:-shift]
+        grown[:-shift] |= bad[shift:]
+    shortest = max(rules.min_keep_s * fps, 2)
+    kept = [(a, b) for a, b in spans(~grown) if b - a >= shortest]
+    return Report(len(joint_pos), kept, fired)

@@ -1,0 +1,114 @@
+"""One human motion → one G1 clip: resample, scale, IK, ground, filter, label contacts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ams.motion.clip import Clip, clip_from_joints
+from ams.retarget.feasibility import Measures, Report, Rules, evaluate, measure
+from ams.retarget.ik import FrameIK, solve_clip
+from ams.retarget.skeletons import SkeletonMap
+from ams.retarget.sources import HumanMotion
+from ams.retarget.targets import K, Targets, build_targets
+from ams.robot import Robot
+
+
+@dataclass
+class Result:
+    """Retargeted clips (one per kept segment) with everything the report and plot need."""
+
+    name: str
+    origin: str
+    clips: list[Clip]
+    report: Report
+    targets: Targets  # all frames, G1 scale
+    qpos: np.ndarray  # (T, nq) all frames, after grounding
+    measures: Measures
+
+    def summary(self) -> dict:
+        """Per-clip numbers, over kept frames (JSON-ready)."""
+        keep = self.report.kept_mask
+        m = self.measures
+        out = {"name": self.name, "source": self.origin, "frames_in": self.report.frames,
+               "frames_kept": self.report.kept, "reason": self.report.reason(),
+               "clips": [c.name for c in self.clips], **self.report.to_json()}
+        if keep.any():
+            soles = m.sole_z[keep][self.targets.contacts[keep]]
+            out.update({
+                "ee_error_mean_m": round(float(m.ee_error[keep].mean()), 5),
+                "ee_error_max_m": round(float(m.ee_error[keep].max()), 5),
+                "contact_sole_max_m": round(float(np.abs(soles).max()) if soles.size else 0, 5),
+                "penetration_max_m": round(float(max(0.0, -m.lowest_foot[keep].min())), 5),
+            })
+        return out
+
+
+def resample_points(points: np.ndarray, src_fps: float, fps: float) -> np.ndarray:
+    """Linear resampling of (T, K, 3) keypoints from ``src_fps`` to ``fps``."""
+    times = np.arange(len(points)) / src_fps
+    new = np.arange(0.0, times[-1] + 1e-9, 1.0 / fps)
+    flat = points.reshape(len(points), -1)
+    out = np.stack([np.interp(new, times, flat[:, c]) for c in range(flat.shape[1])], axis=1)
+    return out.reshape(len(new), *points.shape[1:])
+
+
+def _sole_heights(ik: FrameIK, qpos: np.ndarray) -> np.ndarray:
+    model, data = ik.model, mujoco.MjData(ik.model)
+    sites = [model.site(s).id for s in ik.robot.foot_sites]
+    heights = np.empty((len(qpos), 2))
+    for t, q in enumerate(qpos):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        heights[t] = data.site_xpos[sites, 2]
+    return heights
+
+
+def ground(qpos: np.ndarray, soles: np.ndarray, contacts: np.ndarray) -> np.ndarray:
+    """Shift the root so the lowest foot in contact is on the floor on every contact frame."""
+    lowest = np.where(contacts, soles, np.inf).min(axis=1)
+    known = contacts.any(axis=1)
+    if not known.any():
+        return qpos
+    frames = np.arange(len(qpos))
+    out = qpos.copy()
+    out[:, 2] -= np.interp(frames, frames[known], lowest[known])
+    return out
+
+
+def retarget_points(name: str, origin: str, points: np.ndarray, src_fps: float,
+                    robot: Robot, fps: float = 50.0, rules: Rules | None = None,
+                    ik: FrameIK | None = None) -> Result:
+    """Retarget keypoints (T, K, 3) at ``src_fps`` onto ``robot`` at ``fps``, then filter."""
+    ik = ik or FrameIK(robot)
+    points = resample_points(points, src_fps, fps) if abs(src_fps - fps) > 1e-6 else points
+    targets = build_targets(points, ik.skeleton, fps)
+    qpos = solve_clip(ik, targets, fps)
+    qpos = ground(qpos, _sole_heights(ik, qpos), targets.contacts)
+    joint_pos = qpos[:, robot.qpos_adr]
+    joint_vel = np.gradient(joint_pos, 1.0 / fps, axis=0)
+    ee = np.concatenate([targets.points[:, [K["left_wrist"], K["right_wrist"]]],
+                         targets.foot_pos], axis=1)
+    measures = measure(robot, ik.model, qpos, ee)
+    report = evaluate(robot, joint_pos, joint_vel, targets.contacts, measures, fps, rules)
+    clips = [clip_from_joints(robot, name=segment_name(name, k, len(report.segments)),
+                              fps=fps, root_pos=qpos[a:b, :3], root_quat=qpos[a:b, 3:7],
+                              joint_pos=joint_pos[a:b], source="mocap",
+                              contacts=targets.contacts[a:b])
+             for k, (a, b) in enumerate(report.segments)]
+    return Result(name, origin, clips, report, targets, qpos, measures)
+
+
+def segment_name(name: str, index: int, count: int) -> str:
+    """The clip name of one kept segment: the source's name, suffixed when there are several."""
+    return name if count == 1 else f"{name}_part{index}"
+
+
+def retarget_motion(human: HumanMotion, robot: Robot, fps: float = 50.0,
+                    skeleton: SkeletonMap | None = None, rules: Rules | None = None,
+                    ik: FrameIK | None = None) -> Result:
+    """Retarget one human clip (any source) onto ``robot``."""
+    return retarget_points(human.name, human.origin, human.keypoints(skeleton), human.fps,
+                           robot, fps, rules, ik)

@@ -1,0 +1,336 @@
+"""Retargeting on real human MoCap (CMU BVH from Debian, holosoma-retargeting demos) onto the
+real G1 model: physical quality of the output, the feasibility filter, bad inputs, the CLI."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ams.errors import AmsError, ClipError
+from ams.motion.library import Library
+from ams.motion.validate import check_clip
+from ams.retarget.bvh import parse_bvh
+from ams.retarget.data import ASSIMP_TESTMODELS, cmu_bvh, fetch_deb, joint_demos
+from ams.retarget.ik import FrameIK, FrameTargets, solve_clip
+from ams.retarget.pipeline import Result, _sole_heights, resample_points, retarget_points
+from ams.retarget.skeletons import KEYPOINTS, load_map
+from ams.retarget.sources import read_bvh, read_joints
+from ams.retarget.stream import MEDIAPIPE_33, MEDIAPIPE_TO_Z_UP, StreamRetargeter
+from ams.retarget.targets import build_targets
+from ams.robot import Robot
+
+from .conftest import run_ams
+
+CMU_FPS = 120
+# CMU 01_01 (forward jumps): 6 s of walking and jumping after the T-pose frame.
+WINDOW = slice(240, 960)
+
+BOXING_MAP = {
+    "pelvis": "Hips", "left_hip": "LeftHip", "left_knee": "LeftKnee", "left_ankle": "LeftAnkle",
+    "left_toe": "LeftToes", "right_hip": "RightHip", "right_knee": "RightKnee",
+    "right_ankle": "RightAnkle", "right_toe": "RightToes", "head": "Head",
+    "left_shoulder": "LeftShoulder", "left_elbow": "LeftElbow", "left_wrist": "LeftWrist",
+    "right_shoulder": "RightShoulder", "right_elbow": "RightElbow",
+    "right_wrist": "RightWrist",
+}
+
+
+@pytest.fixture(scope="module")
+def cmu_points() -> np.ndarray:
+    return read_bvh(cmu_bvh("01_01")).keypoints()
+
+
+@pytest.fixture(scope="module")
+def cmu_result(g1_23: Robot, cmu_points: np.ndarray) -> Result:
+    return retarget_points("cmu_01_01", "01_01.bvh", cmu_points[WINDOW], CMU_FPS, g1_23)
+
+
+def _bvh_text(frames: int, declared: int | None = None) -> str:
+    """A real CMU header with ``frames`` real motion lines from 01_01."""
+    text = cmu_bvh("01_01").read_text()
+    head, _, motion = text.partition("MOTION")
+    lines = [line for line in motion.splitlines() if line.strip()][2:]
+    body = "\n".join(lines[WINDOW.start:WINDOW.start + frames])
+    count = frames if declared is None else declared
+    return f"{head}MOTION\nFrames: {count}\nFrame Time: 0.0083333\n{body}\n"
+
+
+# --- physical quality on a real CMU clip -------------------------------------------------
+
+
+def test_cmu_clip_mostly_kept_and_valid(cmu_result: Result) -> None:
+    assert cmu_result.report.kept >= 0.9 * cmu_result.report.frames, cmu_result.report.reason()
+    assert cmu_result.clips
+    for clip in cmu_result.clips:
+        assert check_clip(clip) == []
+        assert clip.source == "mocap" and clip.fps == 50.0
+
+
+def test_feet_in_contact_on_the_floor(cmu_result: Result) -> None:
+    keep = cmu_result.report.kept_mask
+    contacts = cmu_result.targets.contacts[keep]
+    soles = cmu_result.measures.sole_z[keep]
+    assert contacts.mean() > 0.3  # walking and landing: feet are down much of the time
+    assert np.abs(soles[contacts]).max() <= 0.01
+    # A jump: both feet leave the floor at some point, so the floor is not imposed blindly.
+    assert (soles.min(axis=1) > 0.05).any()
+
+
+def test_no_ground_penetration(cmu_result: Result) -> None:
+    keep = cmu_result.report.kept_mask
+    assert cmu_result.measures.lowest_foot[keep].min() >= -0.01
+    assert cmu_result.measures.lowest_body[keep].min() >= 0.0
+
+
+def test_foot_flat_while_in_contact(cmu_result: Result, g1_23: Robot) -> None:
+    ankle = g1_23.body_index(g1_23.foot_bodies[0])
+    for clip in cmu_result.clips:
+        w, x, y, z = np.moveaxis(clip.body_quat_w[:, ankle], -1, 0)
+        up_z = 1.0 - 2.0 * (x * x + y * y)  # z component of the foot's z axis
+        assert np.all(up_z[clip.contacts[:, 0]] > np.cos(np.radians(5.0)))
+
+
+def test_joint_limits_and_speeds_held(cmu_result: Result, g1_23: Robot) -> None:
+    low, high = g1_23.joint_limits.T
+    for clip in cmu_result.clips:
+        assert np.all(clip.joint_pos >= low - 1e-3) and np.all(clip.joint_pos <= high + 1e-3)
+        assert np.all(np.abs(clip.joint_vel) <= g1_23.velocity_limit + 1e-3)
+
+
+def test_hands_and_feet_track_the_scaled_human(cmu_result: Result) -> None:
+    errors = cmu_result.measures.ee_error[cmu_result.report.kept_mask]
+    assert errors.mean() < 0.02
+    assert errors.max() < 0.05
+
+
+def test_29dof_variant_retargets_too(g1_29: Robot, cmu_points: np.ndarray) -> None:
+    result = retarget_points("cmu_29", "01_01.bvh", cmu_points[240:600], CMU_FPS, g1_29)
+    assert result.report.status == "ok", result.report.reason()
+    assert all(check_clip(c) == [] for c in result.clips)
+    assert result.measures.ee_error.mean() < 0.02
+
+
+def test_lifted_clip_is_put_back_on_the_floor(g1_23: Robot, cmu_points: np.ndarray) -> None:
+    lifted = cmu_points[240:600].copy()
+    lifted[..., 2] += 1.0  # the same motion one metre up: the floor comes from the data
+    result = retarget_points("lifted", "lifted", lifted, CMU_FPS, g1_23)
+    keep = result.report.kept_mask
+    assert keep.mean() > 0.5
+    contacts = result.targets.contacts[keep]
+    assert np.abs(result.measures.sole_z[keep][contacts]).max() <= 0.01
+
+
+# --- the feasibility filter -------------------------------------------------------------
+
+
+def test_filter_rejects_an_upside_down_clip(g1_23: Robot, cmu_points: np.ndarray) -> None:
+    flipped = cmu_points[240:600] * np.array([1.0, -1.0, -1.0])  # 180° about x
+    result = retarget_points("flipped", "flipped", flipped, CMU_FPS, g1_23)
+    assert result.report.status == "rejected" and not result.clips
+    assert {"not_upright", "root_too_low"} <= set(result.report.fired)
+    assert result.report.fired["not_upright"][0] == (0, result.report.frames)
+    assert "not_upright" in result.report.reason()
+
+
+def test_filter_rejects_hanging_from_bars(g1_23: Robot) -> None:
+    human = read_bvh(cmu_bvh("01_03"))  # CMU subject 1 climbing and hanging in a playground
+    result = retarget_points("hang", human.origin, human.keypoints()[480:1200], human.fps,
+                             g1_23)
+    assert result.report.status == "rejected"
+    start, stop = result.report.fired["airborne_too_long"][0]
+    assert stop - start > 0.8 * result.report.frames
+
+
+# --- joint-position arrays --------------------------------------------------------------
+
+
+def test_omomo_joint_positions_retarget(g1_23: Robot) -> None:
+    path = next(p for p in joint_demos() if p.name == "sub3_largebox_003.pt")
+    human = read_joints(path)
+    assert human.fps == 30.0 and human.positions.shape[1:] == (52, 3)
+    result = retarget_points(human.name, human.origin, human.keypoints()[80:200], human.fps,
+                             g1_23)
+    assert result.clips and all(check_clip(c) == [] for c in result.clips)
+    assert result.measures.ee_error[result.report.kept_mask].mean() < 0.03
+
+
+def test_holosoma_mocap_npy_layout_is_detected() -> None:
+    path = next(p for p in joint_demos() if p.suffix == ".npy")
+    human = read_joints(path)
+    assert human.fps == 120.0 and len(human.joint_names) == 53
+    points = human.keypoints()
+    assert points[:, 0, 2].mean() > 0.5  # Z-up, pelvis above the floor
+
+
+def test_joint_array_without_names_says_what_to_add(tmp_path: Path) -> None:
+    path = tmp_path / "walk.npy"
+    np.save(path, np.zeros((10, 7, 3)))
+    with pytest.raises(ClipError, match=r"walk\.npy: 7 joints.*walk\.npy\.json"):
+        read_joints(path)
+
+
+# --- incremental, warm-started IK (for a landmark stream) -------------------------------
+
+
+def test_frame_by_frame_equals_batch(g1_23: Robot, cmu_points: np.ndarray) -> None:
+    points = resample_points(cmu_points[240:360], CMU_FPS, 50.0)
+    batch_ik = FrameIK(g1_23)
+    targets = build_targets(points, batch_ik.skeleton, 50.0)
+    batch = solve_clip(batch_ik, targets, 50.0)
+    stream = FrameIK(g1_23)
+    online = np.stack([stream.solve(FrameTargets.at(targets, t), 0.02)
+                       for t in range(targets.frames)])
+    np.testing.assert_allclose(online, batch, atol=1e-9)
+
+
+def _as_mediapipe(points: np.ndarray) -> np.ndarray:
+    """Keypoints (T, K, 3) as MediaPipe world landmarks (T, 33, 3): hip-centred, y down."""
+    landmarks = np.zeros((len(points), 33, 3))
+    for key, indices in MEDIAPIPE_33.items():
+        if key not in ("pelvis", "chest"):  # both are midpoints of mapped landmarks
+            landmarks[:, list(indices)] = points[:, [KEYPOINTS.index(key)]]
+    landmarks -= landmarks[:, [23, 24]].mean(axis=1, keepdims=True)
+    return landmarks @ MEDIAPIPE_TO_Z_UP
+
+
+def test_mediapipe_stream_follows_the_offline_retarget(g1_23: Robot,
+                                                       cmu_points: np.ndarray) -> None:
+    points = resample_points(cmu_points[240:720], CMU_FPS, 30.0)  # 4 s, 120 frames
+    stream = StreamRetargeter(g1_23, fps=30.0)
+    online = np.stack([stream.step(frame) for frame in _as_mediapipe(points)])
+    offline = retarget_points("offline", "offline", points, 30.0, g1_23, fps=30.0)
+    settled = slice(stream.calibration_frames, None)
+    joints = g1_23.qpos_adr
+    diff = np.abs(online[settled, joints] - offline.qpos[settled, joints])
+    assert np.median(diff) < 0.05 and diff.mean() < 0.1
+    low, high = g1_23.joint_limits.T
+    assert np.all(online[:, joints] >= low - 1e-3) and np.all(online[:, joints] <= high + 1e-3)
+    # Hip-centred input, yet the lowest foot stands on the floor while the clip's feet do.
+    soles = _sole_heights(stream.ik, online)
+    standing = offline.targets.contacts.any(axis=1)
+    assert np.abs(soles.min(axis=1)[standing]).max() < 0.02
+
+
+# --- BVH robustness ---------------------------------------------------------------------
+
+
+def test_frame_count_mismatch_is_a_warning(tmp_path: Path) -> None:
+    path = tmp_path / "short.bvh"
+    path.write_text(_bvh_text(40, declared=50))
+    with pytest.warns(UserWarning, match="declares 50 frames, file has 40"):
+        bvh = parse_bvh(path)
+    assert bvh.frames == 40 and len(bvh.joint_names) == 31
+
+
+def test_real_file_with_wrong_frame_count_and_a_custom_map(tmp_path: Path) -> None:
+    map_path = tmp_path / "boxing.json"
+    map_path.write_text(json.dumps({"name": "boxing", "joints": BOXING_MAP}))
+    with pytest.warns(UserWarning, match="declares 3069 frames, file has 3070"):
+        human = read_bvh(ASSIMP_TESTMODELS.root / "Boxing_Toes.bvh",
+                         skeleton=load_map(map_path))
+    points = human.keypoints(load_map(map_path))
+    leg = np.linalg.norm(points[:, 1] - points[:, 2], axis=-1).mean()
+    assert 0.3 < leg < 0.6  # centimetres detected: a human thigh in metres
+
+
+@pytest.mark.parametrize(("case", "message"), [
+    ("nan", "NaN or infinite values"),
+    ("no_motion", "no MOTION section"),
+    ("zero_frames", "zero frames"),
+    ("unknown_channel", "unknown channel 'Wrotation'"),
+    ("short_row", "frame 3 has"),
+])
+def test_broken_bvh_is_one_clear_error(tmp_path: Path, case: str, message: str) -> None:
+    text = _bvh_text(10)
+    head, _, motion = text.partition("MOTION")
+    lines = motion.splitlines()
+    if case == "nan":
+        lines[5] = lines[5].replace(lines[5].split()[7], "nan", 1)
+        text = head + "MOTION" + "\n".join(lines)
+    elif case == "no_motion":
+        text = head
+    elif case == "zero_frames":
+        text = head + "MOTION\nFrames: 0\nFrame Time: 0.0083333\n"
+    elif case == "unknown_channel":
+        text = text.replace("Xrotation", "Wrotation", 2)
+    elif case == "short_row":
+        lines[6] = " ".join(lines[6].split()[:-1])
+        text = head + "MOTION" + "\n".join(lines)
+    path = tmp_path / f"{case}.bvh"
+    path.write_text(text)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(ClipError) as caught:
+            parse_bvh(path)
+    assert str(path) in str(caught.value) and message in str(caught.value)
+    assert "\n" not in str(caught.value)
+
+
+# --- the command line -------------------------------------------------------------------
+
+
+def test_cli_retargets_into_a_library_and_resumes(tmp_path: Path) -> None:
+    source = tmp_path / "walk_jump.bvh"
+    source.write_text(_bvh_text(480))  # 4 s at 120 fps
+    out = tmp_path / "lib"
+    first = run_ams("retarget", source, "--out", out)
+    assert first.returncode == 0, first.stderr
+    assert "walk_jump" in first.stdout
+    library = Library.open(out)
+    assert library.entries and all(e.source == "mocap" for e in library.entries.values())
+    report = json.loads((out / "retarget_report.json").read_text())["clips"]
+    assert report[0]["frames_kept"] > 0
+    png = out / report[0]["preview"]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert run_ams("motion", "check", out).returncode == 0
+    manifest = (out / "manifest.json").read_bytes()
+    again = run_ams("retarget", source, "--out", out)
+    assert again.returncode == 0, again.stderr
+    assert (out / "manifest.json").read_bytes() == manifest
+    assert json.loads((out / "retarget_report.json").read_text())["clips"] == report
+
+
+def test_cli_bad_bvh_is_one_error_line(tmp_path: Path) -> None:
+    path = tmp_path / "broken.bvh"
+    path.write_text(_bvh_text(10).replace("MOTION", "MOTON"))
+    result = run_ams("retarget", path, "--out", tmp_path / "lib")
+    assert result.returncode == 2
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert errors == [f"error: {path}: no MOTION section"]
+
+
+def test_cli_amass_without_body_model_names_what_is_missing(tmp_path: Path) -> None:
+    path = tmp_path / "amass_clip.npz"
+    np.savez(path, poses=np.zeros((4, 156)))
+    result = run_ams("retarget", path, "--format", "amass", "--out", tmp_path / "lib")
+    assert result.returncode == 2
+    line = result.stderr.strip().splitlines()[-1]
+    assert "--body-model DIR" in line and "SMPLH_NEUTRAL.npz" in line
+
+
+def test_amass_body_model_folder_is_checked(tmp_path: Path) -> None:
+    from ams.retarget.sources import require_body_model
+
+    with pytest.raises(AmsError, match="none of SMPLH_NEUTRAL.npz"):
+        require_body_model(tmp_path)
+
+
+def test_bench_prints_one_json_object() -> None:
+    result = run_ams("bench", "retarget", "--json", "--frames", "60")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["frames"] == 60 and data["frames_per_s"] > 0
+    assert data["ee_error_mean_m"] < 0.05
+    assert data["baseline"].startswith("cold-start") and data["speedup_vs_baseline"] > 0
+
+
+def test_debian_asset_is_checked_against_its_pin(tmp_path: Path) -> None:
+    fake = tmp_path / ASSIMP_TESTMODELS.deb_name
+    fake.write_bytes(b"not the package")
+    with pytest.raises(AmsError, match="does not match the pinned"):
+        fetch_deb(ASSIMP_TESTMODELS, deb=fake, force=True)
+    assert ASSIMP_TESTMODELS.stamp.exists()  # the cached copy is left alone
