@@ -119,7 +119,8 @@ def test_balance_priors_switch_by_clip_source(g1_23, stand, preset, mocap_prior,
 
 def test_a_pushed_over_robot_terminates(g1_23, stand):
     env = TrackingEnv(_preset(), g1_23, [stand], num_envs=2)
-    env.reset_to(torch.arange(2), torch.zeros(2, dtype=torch.long), torch.zeros(2, dtype=torch.long))
+    zeros = torch.zeros(2, dtype=torch.long)
+    env.reset_to(torch.arange(2), zeros, zeros)
     env.backend.add_root_velocity(np.array([0]), np.array([[0.0, 4.0, 0.0, 6.0, 0.0, 0.0]]))
     fired = None
     for _ in range(40):
