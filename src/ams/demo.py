@@ -1,30 +1,107 @@
-"""The main job at laptop scale: what exists of the pipeline, end to end."""
+"""The main job at laptop scale, end to end: synthetic balance clips, retargeted real MoCap,
+a library with a held-out split, a short teacher, its evaluation and a Markdown report."""
 
 from __future__ import annotations
 
-import warnings
+import json
+from collections.abc import Callable
 from pathlib import Path
 
-from ams.assets import sample_clips
+from ams.assets import HOLOSOMA_RETARGETING, require
+from ams.atomic import write_text_atomic
 from ams.errors import AmsError
-from ams.motion.importers import import_file
 from ams.motion.library import Library
 from ams.motion.validate import check_clip
-from ams.robot import load_robot
 
 
-def run_demo(out: Path, robot_name: str = "g1_23dof") -> dict:
-    """Import the registry's real G1 clips into ``out/library`` and validate them."""
-    robot = load_robot(robot_name)
-    library = Library(out / "library")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        for path in sample_clips():
-            for clip in import_file(path, robot, source="mocap"):
-                library.add(clip, "train")
-    library.save()
-    problems = {name: check_clip(library.load(name)) for name in library.entries}
-    bad = {name: p for name, p in problems.items() if p}
+def build_library(lib_dir: Path, robot: str, synth_train: int, synth_test: int,
+                  workers: int, log: Callable[[str], None]) -> Library:
+    """Synthetic (Algorithm 1) + retargeted CMU clips for training; held out: synthetic
+    clips of another seed and retargeted OMOMO box-carrying clips."""
+    from ams.retarget.data import cmu_bvh
+    from ams.retarget.run import Job, run_jobs
+    from ams.synth.generate import run_synth
+
+    log(f"synth: {synth_train} training and {synth_test} held-out balance clips")
+    run_synth(lib_dir, synth_train, robot, seed=0, workers=workers)
+    run_synth(lib_dir, synth_test, robot, seed=1, workers=workers, split="test")
+    log("retarget: CMU 01_01 and 01_03 (train), OMOMO box carrying (test)")
+    out = lib_dir.resolve()
+    run_jobs([Job(cmu_bvh(n).resolve(), "bvh", robot, 50.0, out) for n in ("01_01", "01_03")],
+             lib_dir, workers)
+    omomo = sorted((require(HOLOSOMA_RETARGETING) / "OMOMO_new").glob("*.pt"))
+    run_jobs([Job(p.resolve(), "joints", robot, 50.0, out) for p in omomo], lib_dir, workers,
+             split="test")
+    library = Library.open(lib_dir)
+    from ams.synth.config import SynthConfig
+    from ams.synth.sheet import contact_sheet
+
+    synthetic = [n for n, e in library.entries.items() if e.source == "synthetic"][:4]
+    contact_sheet([library.load(n) for n in synthetic], lib_dir / "contact_sheet.png",
+                  SynthConfig())
+    bad = {n: p for n in library.entries if (p := check_clip(library.load(n)))}
     if bad:
         raise AmsError(f"demo library has invalid clips: {bad}")
-    return {"robot": robot.info(), "library": library, "warnings": [str(w.message) for w in caught]}
+    return library
+
+
+def _library_table(library: Library) -> str:
+    lines = ["| source | split | clips | seconds |", "|---|---|---|---|"]
+    for source, split, count, seconds in library.summary():
+        lines.append(f"| {source} | {split} | {count} | {seconds:.1f} |")
+    return "\n".join(lines)
+
+
+def run_demo(out: Path, robot: str = "g1_23dof", train_minutes: float = 8.0,
+             num_envs: int = 64, synth_train: int = 8, synth_test: int = 2, workers: int = 2,
+             log: Callable[[str], None] = print) -> Path:
+    """Everything the pipeline can do, at laptop scale; returns the report's path."""
+    from ams.evaluate.run import evaluate_policy
+    from ams.evaluate.table import render, table_rows
+    from ams.learn import session
+    from ams.robot import load_robot
+
+    info = load_robot(robot).info()
+    library = build_library(out / "library", robot, synth_train, synth_test, workers, log)
+    run = out / "runs" / "teacher"
+    if (run / "config.json").exists():
+        trainer = session.resume(run, time_limit=train_minutes)
+    else:
+        trainer = session.new_teacher("ams", out / "library", run, "laptop",
+                                      num_envs=num_envs, time_limit_min=train_minutes,
+                                      max_iterations=100_000)
+    log(f"train: PPO teacher (preset ams) for {train_minutes:g} min")
+    reason = trainer.train(lambda it, logs: log(f"  iteration {it}: reward "
+                                                f"{logs.get('Reward/total', 0):.3f}")
+                           if it % 25 == 0 else None)
+    iterations = trainer.iteration
+    log("eval: training clips and held-out clips")
+    evals = {}
+    for split in ("train", "test"):
+        evals[split] = evaluate_policy(run, out / "library", out / f"eval_{split}", split=split)
+    tables = {s: render(table_rows([out / f"eval_{s}"]))["md"] for s in evals}
+    report = [
+        "# AMS demo report", "",
+        f"Robot `{info['robot']}`: {info['num_dof']} DoF, {info['mass_kg']:.2f} kg, scene "
+        f"`{info['mjcf_path']}`.", "",
+        "## Library", "", _library_table(library), "",
+        "Synthetic clips come from Algorithm 1 (`ams synth`), MoCap clips from retargeting "
+        "real CMU BVH and OMOMO joint arrays (`ams retarget`).", "",
+        "![contact sheet](library/contact_sheet.png)" if (out / "library" /
+                                                          "contact_sheet.png").exists() else "",
+        "## Training", "",
+        f"PPO teacher, preset `ams`, {num_envs} environments, {iterations} iterations "
+        f"({reason}).", "", "![training curves](runs/teacher/training_curves.png)", "",
+        "![sampling probabilities](runs/teacher/sampling_probabilities.png)", "",
+        "## Evaluation (paper metrics, Table I layout)", "",
+        "Training clips:", "", tables["train"], "", "Held-out clips:", "", tables["test"], "",
+        "![per-motion errors](eval_train/per_motion_errors.png)", "",
+        "Per-motion numbers: `eval_train/per_motion.csv`, `eval_test/per_motion.csv`.",
+        "A short laptop run is a smoke test of the whole pipeline, not the paper's result.", "",
+    ]
+    path = out / "report.md"
+    write_text_atomic(path, "\n".join(report))
+    write_text_atomic(out / "summary.json", json.dumps(
+        {"iterations": iterations, "stopped": reason,
+         "eval": {s: e["groups"] for s, e in evals.items()}}, indent=1) + "\n")
+    return path

@@ -76,5 +76,8 @@ class RunDir:
 
     def append_metrics(self, row: dict) -> None:
         """One JSON line per iteration: the learning curve, readable without TensorBoard."""
-        with open(self.root / "metrics.jsonl", "a") as handle:
+        self.append_line("metrics.jsonl", row)
+
+    def append_line(self, name: str, row: dict) -> None:
+        with open(self.root / name, "a") as handle:
             handle.write(json.dumps(row) + "\n")

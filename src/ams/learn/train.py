@@ -120,6 +120,9 @@ class Trainer:
             if seen.any():
                 self.env.sampling_probs = update_probabilities(
                     self.env.sampling_probs, failed, e_mean, e_max, seen, sampling)
+                self.run.append_line("sampling_history.jsonl", {
+                    "iteration": it, "motions": self.motion_names,
+                    "probs": self.env.sampling_probs.tolist()})
             self.outcomes = MotionOutcomes(self.env.num_motions)
         if shaping and it % shaping.interval == 0:
             update_sigma(self.env.sigma, self.sigma_defaults, self.errors, shaping)
@@ -202,4 +205,8 @@ class Trainer:
             self.run.write_adaptive(self.motion_names, self.env.sampling_probs, self.env.sigma)
             writer.close()
             self.env.close()
+            from ams.evaluate.plots import sampling_evolution, training_curves
+
+            training_curves(self.run.root)
+            sampling_evolution(self.run.root)
         return reason

@@ -178,7 +178,7 @@ def _outcomes(robot: str, cfg: SynthConfig, seed: int, start: int, workers: int
 def run_synth(out: Path, count: int, robot: str = "g1_23dof", seed: int = 0, workers: int = 1,
               cfg: SynthConfig | None = None,
               on_outcome: Callable[[Outcome, RunSummary], None] | None = None,
-              save_every: int = 20) -> RunSummary:
+              save_every: int = 20, split: str = "train") -> RunSummary:
     """Fill library ``out`` up to ``count`` accepted clips of (robot, seed)."""
     if count < 0:
         raise AmsError(f"--count must be ≥ 0, got {count}")
@@ -201,7 +201,7 @@ def run_synth(out: Path, count: int, robot: str = "g1_23dof", seed: int = 0, wor
             if outcome.clip is None:
                 summary.rejected[outcome.reason or "unknown"] += 1
             else:
-                library.add(outcome.clip, "train")
+                library.add(outcome.clip, split)
                 summary.accepted += 1
                 summary.written.append(outcome.clip.name)
                 if summary.accepted % save_every == 0:

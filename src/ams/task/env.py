@@ -61,6 +61,7 @@ class StepInfo:
     errors: dict[str, torch.Tensor] = field(default_factory=dict)  # (N, G) tracking errors
     terminations: dict[str, torch.Tensor] = field(default_factory=dict)
     time_outs: torch.Tensor | None = None
+    context: StepContext | None = None  # the step's state before any reset (for evaluation)
 
 
 class TrackingEnv:
@@ -243,6 +244,7 @@ class TrackingEnv:
         rewards = self.reward(ctx, terminated)
         self.info.terminations = rules
         self.info.time_outs = time_out & ~terminated
+        self.info.context = ctx
         error = (ctx.body_pos - ctx.ref.body_pos_w).norm(dim=-1).mean(-1)
         self.error_sum += error
         self.error_max = torch.maximum(self.error_max, error)

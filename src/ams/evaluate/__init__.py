@@ -1,0 +1,1 @@
+"""Evaluation: the paper's metrics, evaluation runs, Table I, plots and reports."""

@@ -1,0 +1,65 @@
+"""`ams eval`: a trained policy on a library, per split and per motion."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ams.atomic import atomic_write, write_text_atomic
+from ams.errors import AmsError
+from ams.evaluate.metrics import by_split, evaluate_rollout
+from ams.evaluate.policy import Policy
+from ams.evaluate.rollout import run_rollouts
+from ams.learn.rundir import RunDir
+from ams.motion.library import Library
+
+PER_MOTION_FIELDS = ("name", "source", "split", "success", "frames", "g_mpjpe_mm", "mpjpe_mm",
+                     "contact_mismatch_pct", "slippage_m_s")
+
+
+def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | None = None,
+                    randomize: bool = False, save_rollouts: bool = False, seed: int = 0) -> dict:
+    meta = RunDir(policy_run).read_config()
+    library = Library.open(motions)
+    names = sorted(n for n, e in library.entries.items() if split is None or e.split == split)
+    if not names:
+        raise AmsError(f"{motions}: no clips in split {split!r}")
+    clips = [library.load(n) for n in names]
+    splits = [library.entries[n].split for n in names]
+    from ams.learn.config import TrainConfig, from_dict
+
+    task = from_dict(TrainConfig, meta["train"]).task
+    rollouts = run_rollouts(task, clips, splits,
+                            lambda obs, n: Policy(policy_run, obs, n), randomize, seed=seed)
+    results = [evaluate_rollout(r) for r in rollouts]
+    summary = {
+        "policy": str(policy_run.resolve()), "kind": meta["kind"],
+        "preset": meta["train"]["preset"], "motions": str(motions.resolve()),
+        "split": split or "all", "randomize": randomize, "seed": seed,
+        "failed_rollouts": "errors counted up to and including the failure frame",
+        "groups": by_split(results),
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out / "metrics.json", json.dumps(summary, indent=1) + "\n")
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=PER_MOTION_FIELDS)
+    writer.writeheader()
+    for r in results:
+        row = dataclasses.asdict(r)
+        writer.writerow({k: row[k] for k in PER_MOTION_FIELDS})
+    write_text_atomic(out / "per_motion.csv", buffer.getvalue())
+    if save_rollouts:
+        for r in rollouts:
+            with atomic_write(out / "rollouts" / f"{r.name}.npz") as handle:
+                np.savez_compressed(handle, body_pos=r.body_pos, ref_body_pos=r.ref_body_pos,
+                                    contacts=r.contacts, ref_contacts=r.ref_contacts,
+                                    foot_vel=r.foot_vel, source=r.source, split=r.split)
+    from ams.evaluate.plots import error_histogram
+
+    error_histogram(results, out / "per_motion_errors.png")
+    return summary

@@ -1,0 +1,120 @@
+"""The paper's metrics on hand-built rollouts with known answers, and the table."""
+
+import json
+
+import numpy as np
+import pytest
+
+from ams.evaluate.metrics import Rollout, aggregate, by_split, evaluate_rollout
+from ams.evaluate.table import render, table_rows
+
+from .conftest import run_ams
+
+
+def _rollout(frames=50, bodies=14, offset=(0.0, 0.0, 0.0), source="mocap", split="train",
+             name="m"):
+    rng = np.random.default_rng(0)
+    ref = rng.normal(0, 0.3, (frames, bodies, 3))
+    contacts = np.ones((frames, 2), dtype=bool)
+    return Rollout(name, source, split, ref + np.asarray(offset), ref, contacts.copy(),
+                   contacts, np.zeros((frames, 2, 3)))
+
+
+def test_constant_offset_gives_global_error_only():
+    m = evaluate_rollout(_rollout(offset=(0.06, 0.08, 0.0)))  # 10 cm
+    assert m.success
+    assert m.g_mpjpe_mm == pytest.approx(100.0)
+    assert m.mpjpe_mm == pytest.approx(0.0, abs=1e-9)
+
+
+def test_one_frame_beyond_half_a_metre_is_a_failure():
+    r = _rollout()
+    r.body_pos = r.body_pos.copy()
+    r.body_pos[30] += [0.6, 0.0, 0.0]
+    m = evaluate_rollout(r)
+    assert not m.success and m.frames == 31  # counted up to the failure frame
+    r.body_pos[30] -= [0.2, 0.0, 0.0]  # 0.4 m: still a success
+    assert evaluate_rollout(r).success
+
+
+def test_sliding_foot_in_contact_gives_its_speed():
+    r = _rollout()
+    r.foot_vel[:, 0] = [0.2, 0.0, 0.0]  # left foot slides at 0.2 m/s in contact
+    r.foot_vel[:, 1] = [0.12, 0.16, 0.0]  # right at 0.2 m/s diagonally
+    assert evaluate_rollout(r).slippage_m_s == pytest.approx(0.2)
+    r.contacts[:, :] = False  # feet in the air: their speed is not slippage
+    r.foot_vel[:, :] = 5.0
+    assert evaluate_rollout(r).slippage_m_s == 0.0
+
+
+def test_contact_mismatch_counts_frames():
+    r = _rollout(frames=40)
+    r.contacts[:10, 1] = False
+    assert evaluate_rollout(r).contact_mismatch_pct == pytest.approx(25.0)
+
+
+def test_aggregates_weight_every_frame_and_split_by_source():
+    short = _rollout(frames=10, offset=(0.1, 0, 0), name="a")
+    long = _rollout(frames=30, offset=(0.2, 0, 0), source="synthetic", name="b")
+    ood = _rollout(frames=10, offset=(0.3, 0, 0), split="ood", name="c")
+    results = [evaluate_rollout(r) for r in (short, long, ood)]
+    total = aggregate(results[:2])
+    assert total["g_mpjpe_mm"] == pytest.approx((10 * 100 + 30 * 200) / 40)
+    groups = by_split(results)
+    assert set(groups) == {"mocap", "synthetic", "all", "ood"}
+    assert groups["ood"]["g_mpjpe_mm"] == pytest.approx(300.0)
+    assert groups["all"]["motions"] == 2
+
+
+def _write_eval(folder, preset, g):
+    folder.mkdir(parents=True)
+    groups = {k: {"g_mpjpe_mm": g, "mpjpe_mm": g / 2, "success_pct": 100 - g / 10,
+                  "contact_mismatch_pct": 1.0, "slippage_m_s": 0.03}
+              for k in ("mocap", "synthetic", "all")}
+    (folder / "metrics.json").write_text(json.dumps({"preset": preset, "groups": groups}))
+
+
+def test_table_renders_from_saved_metrics_with_best_bold(tmp_path):
+    _write_eval(tmp_path / "a", "ams", 50.0)
+    _write_eval(tmp_path / "b", "no-as", 70.0)
+    rendered = render(table_rows([tmp_path / "a", tmp_path / "b"]))
+    lines = rendered["md"].splitlines()
+    assert lines[2].startswith("| AMS (ours) | **50.00** | **25.00** | **95.00** |")
+    assert "| AMS w/o Adaptive Sampling | 70.00 |" in lines[3]
+    assert r"\textbf{50.00}" in rendered["tex"]
+    assert rendered["csv"].splitlines()[1].startswith('"AMS (ours)",50,25,95')
+    result = run_ams("table", tmp_path / "a", tmp_path / "b", "--out", tmp_path / "t")
+    assert result.returncode == 0 and "**50.00**" in result.stdout
+    assert (tmp_path / "t" / "table.tex").exists()
+    result = run_ams("table", tmp_path / "missing")
+    assert result.returncode == 2 and "no metrics.json" in result.stderr
+
+
+def test_eval_writes_metrics_csv_and_rollouts_that_recompute(tmp_path, g1_23):
+    import csv
+
+    from ams.evaluate.run import evaluate_policy
+    from ams.learn import session
+    from ams.motion.library import Library
+    from ams.task.motions import standing_reference
+
+    lib = Library(tmp_path / "lib")
+    lib.add(standing_reference(g1_23, 1.0))
+    balance = standing_reference(g1_23, 1.2)
+    balance.name, balance.source = "balance", "synthetic"
+    lib.add(balance, "ood")
+    lib.save()
+    run = tmp_path / "run"
+    session.new_teacher("ams", lib.root, run, num_envs=4, max_iterations=1).train()
+    summary = evaluate_policy(run, lib.root, tmp_path / "eval", save_rollouts=True)
+    assert set(summary["groups"]) == {"mocap", "all", "ood"}
+    rows = list(csv.DictReader((tmp_path / "eval" / "per_motion.csv").open()))
+    assert [r["name"] for r in rows] == ["balance", "standing"]
+    for row in rows:
+        with np.load(tmp_path / "eval" / "rollouts" / f"{row['name']}.npz") as data:
+            again = evaluate_rollout(Rollout(row["name"], str(data["source"]),
+                                             str(data["split"]), data["body_pos"],
+                                             data["ref_body_pos"], data["contacts"],
+                                             data["ref_contacts"], data["foot_vel"]))
+        assert again.g_mpjpe_mm == pytest.approx(float(row["g_mpjpe_mm"]))
+        assert again.frames == int(row["frames"])
