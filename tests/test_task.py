@@ -185,3 +185,17 @@ def test_same_seed_same_rollout(g1_23, stand):
 
     first, second = rollout(), rollout()
     assert torch.equal(first, second)
+
+
+def test_residual_actions_command_the_reference_joints(g1_23, real_clip_29, tmp_path):
+    from ams.motion.importers import import_file
+
+    real_clip_29.save(tmp_path / "real.npz")
+    [real] = import_file(tmp_path / "real.npz", g1_23)
+    env = TrackingEnv(_preset(action_offset="reference"), g1_23, [real], num_envs=2)
+    env.reset_to(torch.arange(2), torch.zeros(2, dtype=torch.long), torch.tensor([10, 50]))
+    env.step(torch.zeros(2, 23))
+    commanded = torch.from_numpy(env.backend.ctrl).float()
+    torch.testing.assert_close(commanded, env.bank.joint_pos[torch.tensor([11, 51])])
+    with pytest.raises(Exception, match="action_offset must be default or reference"):
+        TrackingEnv(_preset(action_offset="sideways"), g1_23, [real], num_envs=1)

@@ -61,10 +61,14 @@ TRAIN_PRESETS: dict[str, tuple[str, bool, bool]] = {
     "hub": ("hub", False, False),
 }
 
-# Compute budgets. `laptop` fits 2 CPU cores; `gpu` is the field's scale.
+# Compute budgets. `gpu` is the field's scale and settings. `laptop` fits 2 CPU cores and
+# ~150× fewer samples: residual actions about the reference and less exploration noise.
 BUDGETS: dict[str, dict] = {
-    "laptop": dict(num_envs=64, max_iterations=1500, ppo=dict(hidden_dims=(256, 128, 128))),
-    "gpu": dict(num_envs=4096, max_iterations=30000, ppo={}),
+    "laptop": dict(num_envs=128, max_iterations=100_000, time_limit_min=55.0,
+                   ppo=dict(hidden_dims=(256, 128, 128), init_std=0.5),
+                   command=dict(action_offset="reference")),
+    "gpu": dict(num_envs=4096, max_iterations=30000, time_limit_min=None, ppo={},
+                command={}),
 }
 
 
@@ -76,8 +80,10 @@ def train_config(preset: str = "ams", budget: str = "laptop", **overrides) -> Tr
         raise AmsError(f"unknown budget {budget!r}; choose one of {', '.join(BUDGETS)}")
     task_name, use_as, use_ars = TRAIN_PRESETS[preset]
     spec = BUDGETS[budget]
+    task = task_preset(task_name)
+    task.command = dataclasses.replace(task.command, **spec["command"])
     cfg = TrainConfig(
-        preset=preset, budget=budget, task=task_preset(task_name),
+        preset=preset, budget=budget, task=task, time_limit_min=spec["time_limit_min"],
         ppo=dataclasses.replace(PpoConfig(), **spec["ppo"]),
         adaptive_sampling=AdaptiveSamplingConfig() if use_as else None,
         reward_shaping=RewardShapingConfig() if use_ars else None,

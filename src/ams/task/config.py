@@ -28,6 +28,10 @@ class CommandConfig:
     init_joint_noise: float = 0.05  # rad, added to the reference joints at reset
     init_root_noise: float = 0.02  # m, xy
     max_episode_s: float = 10.0
+    # PD targets are `offset + scale·a`: the default pose (BeyondMimic, the paper) or the
+    # reference's joints at the current frame (residual tracking: zero action replays the
+    # reference, so far fewer samples are needed; the student observes those joints too).
+    action_offset: str = "default"
 
 
 @dataclass

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from ams.errors import AmsError
 from ams.motion.clip import Clip
 from ams.robot import Robot
 from ams.robot.g1 import motor_for
@@ -82,6 +83,9 @@ class TrackingEnv:
         self.foot_sites_local = self._foot_site_offsets()
         self.end_effectors = [self.bodies.index(b) for b in self.bodies
                               if "ankle" in b or "wrist" in b]
+        if cfg.command.action_offset not in ("default", "reference"):
+            raise AmsError(f"action_offset must be default or reference, got "
+                           f"{cfg.command.action_offset!r}")
         self.bank = MotionBank(clips, robot, self.bodies, fps=1.0 / self.step_dt)
         self.num_motions = self.bank.num_motions
         self.num_actions = robot.num_dof
@@ -216,6 +220,13 @@ class TrackingEnv:
             is_synthetic=self.bank.is_synthetic[self.motion],
         )
 
+    def action_base(self) -> torch.Tensor:
+        """What a zero action commands: the default pose, or the reference's joints at the
+        frame this step moves to."""
+        if self.cfg.command.action_offset == "reference":
+            return self.bank.joint_pos[self.bank.flat_index(self.motion, self.frame + 1)]
+        return self.default_joint_pos.expand(self.num_envs, -1)
+
     # -- the step ------------------------------------------------------------------------
     def step(self, actions: torch.Tensor):
         """Advance one policy period; returns (observations, rewards, dones, info)."""
@@ -227,7 +238,7 @@ class TrackingEnv:
         applied = self.action_queue[self.randomizer.delay, torch.arange(self.num_envs)] \
             if self.action_queue.shape[0] > 1 else actions
         offset = self.randomizer.joint_offset if self.randomizer.enabled else 0.0
-        self.backend.set_targets(self.default_joint_pos + offset + self.action_scale * applied)
+        self.backend.set_targets(self.action_base() + offset + self.action_scale * applied)
         if self.randomizer.enabled:
             due, delta = self.randomizer.pushes(self.episode_step.numpy() * self.step_dt)
             if len(due):
