@@ -118,3 +118,28 @@ def test_eval_writes_metrics_csv_and_rollouts_that_recompute(tmp_path, g1_23):
                                              data["ref_contacts"], data["foot_vel"]))
         assert again.g_mpjpe_mm == pytest.approx(float(row["g_mpjpe_mm"]))
         assert again.frames == int(row["frames"])
+
+
+def test_ablate_trains_evaluates_and_tabulates_each_row(tmp_path, g1_23):
+    from ams.evaluate.ablate import run_ablation
+    from ams.motion.library import Library
+    from ams.task.motions import standing_reference
+
+    lib = Library(tmp_path / "lib")
+    lib.add(standing_reference(g1_23, 1.0))
+    balance = standing_reference(g1_23, 1.0)
+    balance.name, balance.source = "balance", "synthetic"
+    lib.add(balance)
+    lib.save()
+    rendered = run_ablation(lib.root, tmp_path / "ablate", max_iterations=1,
+                            presets=["ams", "no-adaptive"], num_envs=4)
+    lines = rendered["md"].splitlines()
+    assert lines[2].startswith("| AMS (ours) |")
+    assert lines[3].startswith("| AMS w/o Adaptive Learning (AS+ARS) |")
+    assert (tmp_path / "ablate" / "ablation.png").stat().st_size > 1000
+    assert (tmp_path / "ablate" / "table.tex").exists()
+    # A finished row is not trained again.
+    before = (tmp_path / "ablate" / "runs" / "ams" / "eval" / "metrics.json").stat().st_mtime
+    run_ablation(lib.root, tmp_path / "ablate", max_iterations=1, presets=["ams"], num_envs=4)
+    assert (tmp_path / "ablate" / "runs" / "ams" / "eval" / "metrics.json").stat().st_mtime \
+        == before

@@ -329,6 +329,7 @@ def ablate(
     seed: SeedOpt = None,
     presets: Annotated[str | None, typer.Option(
         help="Comma-separated rows (default: all of Table I).")] = None,
+    num_envs: EnvsOpt = None,
 ) -> None:
     """Train and evaluate every Table I row under one budget and seed; table + bar plot."""
     import torch
@@ -338,7 +339,7 @@ def ablate(
     torch.set_num_threads(1)
     rows = presets.split(",") if presets else None
     rendered = run_ablation(motions, out, budget, minutes_per_row, max_iterations, seed or 0,
-                            rows, on_row=lambda p, stage: console.print(f"{p}: {stage}"))
+                            rows, num_envs, on_row=lambda p, stage: console.print(f"{p}: {stage}"))
     print(rendered["md"], end="")
     console.print(f"table and plot in {out}")
 
