@@ -76,6 +76,7 @@ class MotionBank:
         self.com_w = torch.from_numpy(np.concatenate([k.com for k in kin]).astype(np.float32))
         self.foot_pos_w = torch.from_numpy(
             np.concatenate([k.foot_pos for k in kin]).astype(np.float32))
+        self._pack()
 
     @property
     def num_motions(self) -> int:
@@ -85,15 +86,30 @@ class MotionBank:
         last = self.lengths[motion] - 1
         return self.starts[motion] + torch.minimum(frame.clamp(min=0), last)
 
+    def _pack(self) -> None:
+        """All per-frame fields side by side in one (F, D) tensor: a lookup is one gather
+        plus views (at laptop batch sizes each indexing op costs ~10 µs)."""
+        fields = [(name, getattr(self, name)) for name in self._FIELDS]
+        frames = fields[0][1].shape[0]
+        self._layout = []
+        columns, offset = [], 0
+        for name, value in fields:
+            flat = value.reshape(frames, -1).float()
+            self._layout.append((name, offset, flat.shape[1], value.shape[1:]))
+            columns.append(flat)
+            offset += flat.shape[1]
+        self._packed = torch.cat(columns, dim=1).contiguous()
+
+    _FIELDS = ("joint_pos", "joint_vel", "body_pos_w", "body_rot_w", "body_lin_vel_w",
+               "body_ang_vel_w", "com_w", "contacts", "foot_pos_w", "foot_rot_w")
+
     def frame(self, motion: torch.Tensor, frame: torch.Tensor) -> ReferenceFrame:
-        i = self.flat_index(motion, frame)
-        return ReferenceFrame(
-            joint_pos=self.joint_pos[i], joint_vel=self.joint_vel[i],
-            body_pos_w=self.body_pos_w[i], body_rot_w=self.body_rot_w[i],
-            body_lin_vel_w=self.body_lin_vel_w[i], body_ang_vel_w=self.body_ang_vel_w[i],
-            com_w=self.com_w[i], contacts=self.contacts[i], foot_pos_w=self.foot_pos_w[i],
-            foot_rot_w=self.foot_rot_w[i],
-        )
+        rows = self._packed[self.flat_index(motion, frame)]
+        n = rows.shape[0]
+        values = {name: rows[:, start:start + width].view(n, *shape)
+                  for name, start, width, shape in self._layout}
+        values["contacts"] = values["contacts"] > 0.5
+        return ReferenceFrame(**values)
 
 
 def standing_reference(robot: Robot, seconds: float = 10.0, fps: float = 50.0) -> Clip:

@@ -17,13 +17,14 @@ def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
 
 
 def rotate(rot: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """R·v, broadcasting rotations (…, 3, 3) over vectors (…, 3)."""
-    return (rot @ v.unsqueeze(-1)).squeeze(-1)
+    """R·v, broadcasting rotations (…, 3, 3) over vectors (…, 3). Elementwise, not bmm:
+    for 3×3 blocks a multiply and a sum are several times cheaper than a batched matmul."""
+    return (rot * v.unsqueeze(-2)).sum(-1)
 
 
 def rotate_inverse(rot: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """Rᵀ·v: a world vector in the rotated frame."""
-    return (v.unsqueeze(-2) @ rot).squeeze(-2)
+    return (rot * v.unsqueeze(-1)).sum(-2)
 
 
 def yaw_matrix(rot: torch.Tensor) -> torch.Tensor:
