@@ -217,6 +217,17 @@ def _run_training(trainer, label: str) -> None:
                   f"run folder {trainer.run.root}")
 
 
+def _start_or_resume(resume: Path | None, new, max_iterations: int | None,
+                     time_limit: float | None, label: str) -> None:
+    import torch
+
+    from ams.learn import session
+
+    torch.set_num_threads(1)
+    trainer = session.resume(resume, max_iterations, time_limit) if resume else new()
+    _run_training(trainer, label)
+
+
 IterOpt = Annotated[int | None, typer.Option("--max-iterations", help="Stop at this iteration.")]
 TimeOpt = Annotated[float | None, typer.Option("--time-limit", help="Stop after MIN minutes.")]
 EnvsOpt = Annotated[int | None, typer.Option("--num-envs", help="Parallel environments.")]
@@ -236,20 +247,16 @@ def train(
     resume: Annotated[Path | None, typer.Option("--resume", help="Continue this run.")] = None,
 ) -> None:
     """Train a PPO teacher with adaptive sampling and adaptive reward shaping."""
-    import torch
-
     from ams.learn import session
 
-    torch.set_num_threads(1)
-    if resume:
-        trainer = session.resume(resume, max_iterations, time_limit)
-    else:
+    def new():
         if motions is None or out is None:
             raise AmsError("ams train needs --motions LIB and --out RUN (or --resume RUN)")
-        trainer = session.new_teacher(preset, motions, out, budget, num_envs=num_envs,
-                                      max_iterations=max_iterations,
-                                      time_limit_min=time_limit, seed=seed)
-    _run_training(trainer, "teacher")
+        return session.new_teacher(preset, motions, out, budget, num_envs=num_envs,
+                                   max_iterations=max_iterations, time_limit_min=time_limit,
+                                   seed=seed)
+
+    _start_or_resume(resume, new, max_iterations, time_limit, "teacher")
 
 
 @app.command()
@@ -264,20 +271,16 @@ def distill(
     resume: Annotated[Path | None, typer.Option("--resume", help="Continue this run.")] = None,
 ) -> None:
     """Distil a deployable student from a teacher by DAgger."""
-    import torch
-
     from ams.learn import session
 
-    torch.set_num_threads(1)
-    if resume:
-        trainer = session.resume(resume, max_iterations, time_limit)
-    else:
+    def new():
         if teacher is None or out is None:
             raise AmsError("ams distill needs --teacher RUN and --out RUN2 (or --resume RUN2)")
-        trainer = session.new_student(teacher, out, motions, num_envs=num_envs,
-                                      max_iterations=max_iterations,
-                                      time_limit_min=time_limit, seed=seed)
-    _run_training(trainer, "student")
+        return session.new_student(teacher, out, motions, num_envs=num_envs,
+                                   max_iterations=max_iterations, time_limit_min=time_limit,
+                                   seed=seed)
+
+    _start_or_resume(resume, new, max_iterations, time_limit, "student")
 
 
 @app.command("eval")

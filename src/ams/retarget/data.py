@@ -12,32 +12,19 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from ams.assets import HOLOSOMA_RETARGETING, cache_dir, require, sha256_file
+from ams.assets import HOLOSOMA_RETARGETING, CachedAsset, require, sha256_file
 from ams.errors import AmsError
 
 
 @dataclass(frozen=True)
-class DebAsset:
+class DebAsset(CachedAsset):
     """A pinned Debian package and the folder of it we keep."""
 
-    key: str
-    package: str
-    version: str
-    sha256: str
-    member_dir: str
-    license_member: str
+    member_dir: str = ""
 
     @property
     def deb_name(self) -> str:
         return f"{self.package}_{self.version.replace(':', '%3a')}_all.deb"
-
-    @property
-    def root(self) -> Path:
-        return cache_dir() / self.key
-
-    @property
-    def stamp(self) -> Path:
-        return self.root / ".complete"
 
 
 # CMU MoCap subject 1 (01_01 forward jumps, 01_03 climbing and hanging; 31 joints, 120 fps)
