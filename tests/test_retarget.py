@@ -334,3 +334,71 @@ def test_debian_asset_is_checked_against_its_pin(tmp_path: Path) -> None:
     with pytest.raises(AmsError, match="does not match the pinned"):
         fetch_deb(ASSIMP_TESTMODELS, deb=fake, force=True)
     assert ASSIMP_TESTMODELS.stamp.exists()  # the cached copy is left alone
+
+
+SMPL_PARENTS = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19]
+# A standing adult (1.7 m), arms down: native SMPL joint order, metres, Z-up, x forward.
+REST_JOINTS = np.array([
+    [0, 0, .95], [0, .09, .88], [0, -.09, .88], [0, 0, 1.05], [.01, .09, .50], [.01, -.09, .50],
+    [0, 0, 1.18], [-.02, .09, .08], [-.02, -.09, .08], [0, 0, 1.30], [.12, .09, .02],
+    [.12, -.09, .02], [0, 0, 1.50], [0, .08, 1.45], [0, -.08, 1.45], [.03, 0, 1.62],
+    [0, .18, 1.42], [0, -.18, 1.42], [0, .21, 1.15], [0, -.21, 1.15], [.05, .22, .90],
+    [.05, -.22, .90]])
+
+
+def _body_model(folder: Path) -> np.ndarray:
+    """A skeleton-only SMPL-H body model (the licensed one is never shipped): its mesh is
+    the joints themselves, so J_regressor is the identity."""
+    folder.mkdir(parents=True, exist_ok=True)
+    np.savez(folder / "SMPLH_NEUTRAL.npz", v_template=REST_JOINTS,
+             shapedirs=np.zeros((22, 3, 16)), J_regressor=np.eye(22),
+             kintree_table=np.stack([SMPL_PARENTS, np.arange(22)]))
+    return REST_JOINTS
+
+
+def test_amass_forward_kinematics_of_the_body_model(tmp_path: Path) -> None:
+    from scipy.spatial.transform import Rotation
+
+    from ams.retarget.smpl import SMPL_BODY_JOINTS, amass_joint_positions
+
+    rest = _body_model(tmp_path / "model")
+    poses = np.zeros((3, 156))
+    knee = SMPL_BODY_JOINTS.index("left_knee")
+    poses[2, 3 * knee] = np.pi / 2  # bend the left knee 90° about x on the last frame
+    trans = np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 0.0], [1.0, 2.0, 0.0]])
+    np.savez(tmp_path / "clip.npz", poses=poses, trans=trans, betas=np.zeros(16),
+             mocap_framerate=120.0)
+    positions, fps = amass_joint_positions(tmp_path / "clip.npz",
+                                           tmp_path / "model" / "SMPLH_NEUTRAL.npz")
+    assert fps == 120.0 and positions.shape == (3, 22, 3)
+    np.testing.assert_allclose(positions[1], rest + [1.0, 2.0, 0.0], atol=1e-12)
+    ankle = SMPL_BODY_JOINTS.index("left_ankle")
+    bend = Rotation.from_rotvec([np.pi / 2, 0, 0]).as_matrix()
+    np.testing.assert_allclose(positions[2, ankle], positions[2, knee] + bend @ (
+        rest[ankle] - rest[knee]), atol=1e-12)
+    untouched = [j for j in range(22) if SMPL_BODY_JOINTS[j] not in ("left_ankle",
+                                                                      "left_foot")]
+    np.testing.assert_allclose(positions[2, untouched], positions[1, untouched], atol=1e-12)
+
+
+def test_cli_retargets_an_amass_clip_with_the_users_body_model(tmp_path: Path) -> None:
+    from ams.motion.library import Library
+    from ams.motion.validate import check_clip
+
+    _body_model(tmp_path / "model")
+    frames = 120
+    poses = np.zeros((frames, 156))
+    t = np.arange(frames) / 60.0
+    poses[:, 3 * 16 + 2] = -0.6 * np.sin(np.pi * t)  # left shoulder raises and lowers
+    trans = np.stack([0.2 * t, 0 * t, 0 * t], axis=1)  # drifting forward
+    np.savez(tmp_path / "wave.npz", poses=poses, trans=trans, betas=np.zeros(16),
+             mocap_framerate=60.0)
+    result = run_ams("retarget", tmp_path / "wave.npz", "--format", "amass", "--body-model",
+                     tmp_path / "model", "--out", tmp_path / "lib")
+    assert result.returncode == 0, result.stderr
+    library = Library.open(tmp_path / "lib")
+    [name] = library.entries
+    clip = library.load(name)
+    assert check_clip(clip) == [] and clip.source == "mocap"
+    assert abs(clip.frames - 100) <= 1  # 2 s at 50 fps
+    assert clip.root_pos[-1, 0] - clip.root_pos[0, 0] > 0.2  # it travelled forward

@@ -101,7 +101,20 @@ HOLOSOMA_MOCAP_JOINT_NAMES = (
      "LeftFoot", "LeftToeBase", "RightUpLeg", "RightLeg", "RightFoot", "RightToeBase",
      "LeftFootMod", "RightFootMod"])
 
-BUILTIN = (CMU_31, LAFAN1_22, SMPLH_52)
+# Native SMPL/SMPL-H/SMPL-X body joint names (AMASS through the user's body model).
+SMPL_22 = SkeletonMap("smpl", {
+    "pelvis": "pelvis",
+    "left_hip": "left_hip", "left_knee": "left_knee", "left_ankle": "left_ankle",
+    "left_toe": "left_foot",
+    "right_hip": "right_hip", "right_knee": "right_knee", "right_ankle": "right_ankle",
+    "right_toe": "right_foot",
+    "head": "head",
+    "left_shoulder": "left_shoulder", "left_elbow": "left_elbow", "left_wrist": "left_wrist",
+    "right_shoulder": "right_shoulder", "right_elbow": "right_elbow",
+    "right_wrist": "right_wrist",
+})
+
+BUILTIN = (CMU_31, LAFAN1_22, SMPLH_52, SMPL_22)
 
 
 def load_map(path: str | Path) -> SkeletonMap:

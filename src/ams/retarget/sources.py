@@ -27,8 +27,8 @@ SUFFIXES = {"bvh": (".bvh",), "amass": (".npz",), "joints": (".npy", ".pt")}
 HOLOSOMA_MOCAP_FPS = 120.0
 OMOMO_FPS = 30.0
 _OMOMO_COLUMNS = slice(162, 162 + 52 * 3)  # joint positions inside an InterMimic row
-BODY_MODEL_FILES = ("SMPLH_NEUTRAL.npz", "SMPLX_NEUTRAL.npz", "SMPLH_MALE.pkl",
-                    "SMPLX_NEUTRAL.pkl")
+BODY_MODEL_FILES = ("SMPLH_NEUTRAL.npz", "SMPLX_NEUTRAL.npz", "SMPLH_MALE.npz",
+                    "SMPLH_FEMALE.npz", "SMPLX_MALE.npz", "SMPLX_FEMALE.npz")
 
 
 @dataclass
@@ -121,9 +121,12 @@ def require_body_model(body_model: Path | None) -> Path:
 
 
 def read_amass(path: Path, body_model: Path | None) -> HumanMotion:
-    require_body_model(body_model)
-    raise AmsError("AMASS body-model evaluation is not implemented yet; convert to joint "
-                   "positions (T, J, 3) + a .json sidecar and use --format joints")
+    """An AMASS parameter clip through the user's SMPL-H/SMPL-X model (body joints)."""
+    from ams.retarget.smpl import SMPL_BODY_JOINTS, amass_joint_positions
+
+    model = require_body_model(body_model)
+    positions, fps = amass_joint_positions(path, model)
+    return HumanMotion(path.stem, str(path), fps, list(SMPL_BODY_JOINTS), positions)
 
 
 def list_sources(paths: list[Path], fmt: str) -> list[Path]:
