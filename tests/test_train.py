@@ -106,3 +106,9 @@ def test_cli_errors_are_one_line(library, tmp_path):
     assert result.returncode == 2 and "not a run folder" in result.stderr
     result = run_ams("distill", "--teacher", library, "--out", tmp_path / "s")
     assert result.returncode == 2 and "not a run folder" in result.stderr
+
+
+def test_a_run_stopped_before_its_first_iteration_still_saves(library, tmp_path):
+    trainer = session.new_teacher("ams", library, tmp_path / "run", **_small(max_iterations=0))
+    assert trainer.train() == "max_iterations"
+    assert RunDir(tmp_path / "run").load_checkpoint()["iteration"] == 0

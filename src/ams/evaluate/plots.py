@@ -37,8 +37,12 @@ def error_histogram(results: list[RolloutMetrics], path: Path) -> Path:
     return _save(fig, path)
 
 
-def training_curves(run: Path, path: Path | None = None) -> Path:
-    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+def training_curves(run: Path, path: Path | None = None) -> Path | None:
+    """Reward, success, error and sampling entropy per iteration (None before the first)."""
+    metrics = run / "metrics.jsonl"
+    if not metrics.exists():
+        return None
+    rows = [json.loads(line) for line in metrics.read_text().splitlines()]
     keys = [("Reward/total", "reward per step"), ("Episode/success", "episode success"),
             ("Episode/mean_error_m", "mean body error (m)"),
             ("Adaptive/sampling_entropy", "sampling entropy")]
