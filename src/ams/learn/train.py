@@ -6,7 +6,6 @@ from __future__ import annotations
 import contextlib
 import io
 import math
-import os
 import time
 from pathlib import Path
 
@@ -156,14 +155,7 @@ class Trainer:
                     term_sums[name] = term_sums.get(name, 0.0) + float(value.mean())
             self.alg.compute_returns(obs)
         collect = time.perf_counter() - start
-        # The rollout's tensors are tiny and MuJoCo's threads own the cores; the update's
-        # minibatches are large and the cores are free, so let torch use them all.
-        rollout_threads = torch.get_num_threads()
-        torch.set_num_threads(os.cpu_count() or 1)
-        try:
-            losses = self.alg.update()
-        finally:
-            torch.set_num_threads(rollout_threads)
+        losses = self.alg.update()
         finished = list(self.env.episode_records)
         self.env.episode_records.clear()
         for rec in finished:
