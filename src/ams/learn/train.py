@@ -205,7 +205,7 @@ class Trainer:
             self.run.write_adaptive(self.motion_names, self.env.sampling_probs, self.env.sigma)
             writer.close()
             self.env.close()
-            from ams.evaluate.plots import sampling_evolution, training_curves
+            from ams.learn.curves import sampling_evolution, training_curves
 
             training_curves(self.run.root)
             sampling_evolution(self.run.root)

@@ -4,15 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import mujoco
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ams.atomic import atomic_write  # noqa: E402
-from ams.retarget.skeletons import KEYPOINT_PARENTS, KEYPOINTS  # noqa: E402
+from ams.plotting import plt, save_figure
+from ams.retarget.skeletons import KEYPOINT_PARENTS, KEYPOINTS
 
 
 def _robot_points(model: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
@@ -65,7 +61,4 @@ def save_preview(path: Path, model: mujoco.MjModel, human: np.ndarray, qpos: np.
             ax.tick_params(labelsize=6)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    with atomic_write(path) as handle:
-        fig.savefig(handle, format="png", dpi=80)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=80)

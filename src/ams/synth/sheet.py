@@ -5,17 +5,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.patches import Rectangle
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Rectangle  # noqa: E402
-
-from ams.motion.clip import Clip  # noqa: E402
-from ams.robot import load_robot  # noqa: E402
-from ams.robot.kinematics import forward_kinematics  # noqa: E402
-from ams.synth.config import SynthConfig  # noqa: E402
+from ams.motion.clip import Clip
+from ams.plotting import plt, save_figure
+from ams.robot import load_robot
+from ams.robot.kinematics import forward_kinematics
+from ams.synth.config import SynthConfig
 
 
 def _skeleton(ax, points: np.ndarray, parents: np.ndarray, dims: tuple[int, int], color: str,
@@ -59,7 +56,4 @@ def contact_sheet(clips: list[Clip], path: Path, cfg: SynthConfig | None = None)
             ax.tick_params(labelsize=6)
         axes[row, 1].legend(fontsize=6, loc="upper right")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=90)
