@@ -15,7 +15,6 @@ import torch
 from ams.errors import AmsError
 from ams.motion.clip import Clip
 from ams.robot import Robot
-from ams.robot.g1 import motor_for
 from ams.sim import MujocoCpuBackend
 from ams.sim.backend import SimBackend
 from ams.task import observations as obs
@@ -90,23 +89,28 @@ class TrackingEnv:
         self.num_motions = self.bank.num_motions
         self.num_actions = robot.num_dof
         self.default_joint_pos = torch.tensor(robot.default_joint_pos, dtype=torch.float32)
-        self.action_scale = torch.tensor(
-            [0.25 * motor_for(n).effort_limit / motor_for(n).kp for n in robot.joint_names],
-            dtype=torch.float32)
+        self.action_scale = torch.tensor(0.25 * robot.effort_limit / robot.kp,
+                                         dtype=torch.float32)
+        self.joint_limits = torch.tensor(robot.joint_limits, dtype=torch.float32)
         mid = robot.joint_limits.mean(1)
         half = 0.5 * (robot.joint_limits[:, 1] - robot.joint_limits[:, 0]) * SOFT_LIMIT_FACTOR
         self.soft_limits = torch.tensor(np.stack([mid - half, mid + half], 1),
                                         dtype=torch.float32)
         self.weight_n = float(robot.mass_kg * 9.81)
-        self.groups = self._body_groups()
+        masks = self._body_groups()
+        # Group means for the error functions; each tracking term's group shares f_g.
+        self.groups = {k: m / m.sum(dim=1, keepdim=True) for k, m in masks.items()}
         self.terms = [t for t in cfg.rewards if not (t.prior and cfg.balance_scope == "none")]
-        self.sigma = {t.name: torch.full((self.num_motions, self.groups[TERM_GROUPS.get(
-            t.name, "one")].shape[0]), float(t.sigma)) for t in self.terms
-            if t.sigma is not None}
+        tracking = [t for t in self.terms if t.sigma is not None]
+        self.shares = {}
+        for t in tracking:
+            mask = masks[TERM_GROUPS.get(t.name, "one")]
+            self.shares[t.name] = mask.sum(1) / mask.sum()
+        self.sigma = {t.name: torch.full((self.num_motions, len(self.shares[t.name])),
+                                         float(t.sigma)) for t in tracking}
         self.sampling_probs = torch.full((self.num_motions,), 1.0 / self.num_motions)
         self.randomizer = Randomizer(cfg.randomization, num_envs, len(robot.body_names),
-                                     robot.num_dof, robot.body_index("torso_link"),
-                                     self.step_dt, seed)
+                                     robot.num_dof, robot.body_index("torso_link"), seed)
         n, j = num_envs, robot.num_dof
         self.motion = torch.zeros(n, dtype=torch.long)
         self.frame = torch.zeros(n, dtype=torch.long)
@@ -181,8 +185,8 @@ class TrackingEnv:
         root_quat = self.bank.root_quat_w[i]
         joints = self.bank.joint_pos[i] + cmd.init_joint_noise * (
             2 * torch.rand(n, self.num_actions, generator=self.generator) - 1)
-        low, high = torch.from_numpy(self.robot.joint_limits).float().unbind(-1)
-        joints = torch.minimum(torch.maximum(joints, low), high)
+        joints = torch.minimum(torch.maximum(joints, self.joint_limits[:, 0]),
+                               self.joint_limits[:, 1])
         qpos = torch.cat([root_pos, root_quat, joints], dim=1).double().numpy()
         ang_local = rotate_inverse(quat_to_matrix(root_quat), self.bank.root_ang_vel_w[i])
         qvel = torch.cat([self.bank.root_lin_vel_w[i], ang_local, self.bank.joint_vel[i]],
@@ -256,9 +260,8 @@ class TrackingEnv:
         self.info.terminations = rules
         self.info.time_outs = time_out & ~terminated
         self.info.context = ctx
-        error = (ctx.body_pos - ctx.ref.body_pos_w).norm(dim=-1).mean(-1)
-        self.error_sum += error
-        self.error_max = torch.maximum(self.error_max, error)
+        self.error_sum += ctx.body_deviation
+        self.error_max = torch.maximum(self.error_max, ctx.body_deviation)
         dones = terminated | time_out
         done_ids = torch.nonzero(dones).flatten()
         for env in done_ids.tolist():
@@ -281,10 +284,9 @@ class TrackingEnv:
         self.info.terms, self.info.errors = {}, {}
         for term in self.terms:
             if term.sigma is not None:
-                groups = self.groups[TERM_GROUPS.get(term.name, "one")]
                 err = TRACKING[term.name](ctx, self.groups)
-                share = groups.sum(1) / groups.sum()
-                value = (share * torch.exp(-err / self.sigma[term.name][self.motion])).sum(-1)
+                value = (self.shares[term.name]
+                         * torch.exp(-err / self.sigma[term.name][self.motion])).sum(-1)
                 self.info.errors[term.name] = err
             else:
                 value = PENALTIES[term.name](ctx, extra)

@@ -17,11 +17,10 @@ NUM_OBSERVED = 8  # friction, mean mass scale, torso CoM offset (3), mean kp, me
 
 class Randomizer:
     def __init__(self, cfg: RandomizationConfig, num_envs: int, num_bodies: int,
-                 num_joints: int, torso: int, step_dt: float, seed: int):
+                 num_joints: int, torso: int, seed: int):
         self.cfg = cfg
         self.rng = np.random.default_rng(seed)
         self.num_bodies, self.num_joints, self.torso = num_bodies, num_joints, torso
-        self.step_dt = step_dt
         self.params = ModelParams(
             friction_scale=np.ones(num_envs), mass_scale=np.ones((num_envs, num_bodies)),
             com_offset=np.zeros((num_envs, num_bodies, 3)),
@@ -29,6 +28,7 @@ class Randomizer:
         self.joint_offset = torch.zeros(num_envs, num_joints)
         self.delay = torch.zeros(num_envs, dtype=torch.long)
         self.next_push = np.full(num_envs, np.inf)
+        self._observed: torch.Tensor | None = None  # rebuilt only after sample()
 
     @property
     def enabled(self) -> bool:
@@ -36,6 +36,7 @@ class Randomizer:
 
     def sample(self, env_ids: np.ndarray) -> ModelParams:
         """New parameters for the environments being reset."""
+        self._observed = None
         cfg, rng, n = self.cfg, self.rng, len(env_ids)
         p = self.params
         p.friction_scale[env_ids] = rng.uniform(*cfg.friction, n)
@@ -70,11 +71,15 @@ class Randomizer:
         return due, delta
 
     def observed(self) -> torch.Tensor:
-        """(N, NUM_OBSERVED + J) summary of each episode's randomisation for the teacher."""
-        p = self.params
-        summary = np.concatenate([
-            p.friction_scale[:, None], p.mass_scale.mean(1, keepdims=True),
-            p.com_offset[:, self.torso], p.kp_scale.mean(1, keepdims=True),
-            p.kd_scale.mean(1, keepdims=True), self.delay.numpy()[:, None],
-        ], axis=1)
-        return torch.cat([torch.from_numpy(summary).float(), self.joint_offset], dim=1)
+        """(N, NUM_OBSERVED + J) summary of each episode's randomisation for the teacher;
+        it changes only when parameters are sampled, so it is built once per sample."""
+        if self._observed is None:
+            p = self.params
+            summary = np.concatenate([
+                p.friction_scale[:, None], p.mass_scale.mean(1, keepdims=True),
+                p.com_offset[:, self.torso], p.kp_scale.mean(1, keepdims=True),
+                p.kd_scale.mean(1, keepdims=True), self.delay.numpy()[:, None],
+            ], axis=1)
+            self._observed = torch.cat([torch.from_numpy(summary).float(), self.joint_offset],
+                                       dim=1)
+        return self._observed

@@ -41,8 +41,9 @@ SUPPORT_HALF_SIZE = (0.10, 0.035)
 
 
 def _grouped(per_body: torch.Tensor, groups: torch.Tensor) -> torch.Tensor:
-    """(N, Bt) per-body errors → (N, G) group means; groups is a (G, Bt) 0/1 mask."""
-    return per_body @ (groups / groups.sum(dim=1, keepdim=True)).T
+    """(N, Bt) per-body errors → (N, G) group means; ``groups`` (G, Bt) holds each group's
+    averaging weights (its 0/1 mask divided by its size)."""
+    return per_body @ groups.T
 
 
 def support_distance(com_xy: torch.Tensor, foot_pos: torch.Tensor, foot_rot: torch.Tensor,

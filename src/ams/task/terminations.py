@@ -14,12 +14,11 @@ def terminations(ctx: StepContext, cfg: TerminationConfig, end_effectors: list[i
     # z of gravity in the anchor frame is −R[2, 2]; compare robot and reference.
     tilt = (ctx.anchor_rot[:, 2, 2] - ctx.ref_anchor_rot[:, 2, 2]).abs()
     ee_dz = (ctx.body_pos[:, end_effectors, 2] - ctx.ref.body_pos_w[:, end_effectors, 2]).abs()
-    deviation = (ctx.body_pos - ctx.ref.body_pos_w).norm(dim=-1).mean(-1)
     return {
         "anchor_height": (ctx.anchor_pos[:, 2] - ctx.ref_anchor_pos[:, 2]).abs()
         > cfg.anchor_height,
         "anchor_tilt": tilt > cfg.anchor_tilt,
         "end_effector_height": (ee_dz > cfg.end_effector_height).any(-1),
-        "body_deviation": deviation > cfg.mean_body_deviation,
+        "body_deviation": ctx.body_deviation > cfg.mean_body_deviation,
         "fall": ctx.state.body_pos_w[:, 0, 2] < cfg.fall_height,
     }
