@@ -13,8 +13,10 @@ import numpy as np
 from ams.atomic import atomic_write, write_text_atomic
 from ams.errors import AmsError
 from ams.evaluate.metrics import by_split, evaluate_rollout
+from ams.evaluate.plots import error_histogram
 from ams.evaluate.policy import Policy
 from ams.evaluate.rollout import run_rollouts
+from ams.learn.config import TrainConfig, from_dict
 from ams.learn.rundir import RunDir
 from ams.motion.library import Library
 
@@ -31,8 +33,6 @@ def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | Non
         raise AmsError(f"{motions}: no clips in split {split!r}")
     clips = [library.load(n) for n in names]
     splits = [library.entries[n].split for n in names]
-    from ams.learn.config import TrainConfig, from_dict
-
     task = from_dict(TrainConfig, meta["train"]).task
     rollouts = run_rollouts(task, clips, splits,
                             lambda obs, n: Policy(policy_run, obs, n), randomize, seed=seed)
@@ -59,7 +59,5 @@ def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | Non
                 np.savez_compressed(handle, body_pos=r.body_pos, ref_body_pos=r.ref_body_pos,
                                     contacts=r.contacts, ref_contacts=r.ref_contacts,
                                     foot_vel=r.foot_vel, source=r.source, split=r.split)
-    from ams.evaluate.plots import error_histogram
-
     error_histogram(results, out / "per_motion_errors.png")
     return summary
