@@ -199,3 +199,26 @@ def test_residual_actions_command_the_reference_joints(g1_23, real_clip_29, tmp_
     torch.testing.assert_close(commanded, env.bank.joint_pos[torch.tensor([11, 51])])
     with pytest.raises(Exception, match="action_offset must be default or reference"):
         TrackingEnv(_preset(action_offset="sideways"), g1_23, [real], num_envs=1)
+
+
+def test_compiled_task_maths_match_eager(g1_23, stand):
+    """`compile=True` (the laptop budget's setting) must change speed, never results:
+    the same seed gives the same terminations and, to float rounding, the same numbers."""
+    actions = 0.3 * torch.randn(12, 3, 23, generator=torch.Generator().manual_seed(2))
+    traces = []
+    for compile_task in (False, True):
+        env = TrackingEnv(task_preset("ams", compile=compile_task), g1_23,
+                          [stand, _synthetic(stand)], num_envs=3, seed=5)
+        trace = []
+        for a in actions:
+            obs, reward, dones, _ = env.step(a)
+            trace.append((obs["teacher"], obs["student"], reward, dones))
+        env.close()
+        traces.append(trace)
+    from torch._dynamo.utils import counters
+
+    assert counters["stats"]["unique_graphs"] > 0  # inductor really ran, no eager fallback
+    for eager, fused in zip(*traces, strict=True):
+        assert torch.equal(eager[3], fused[3])
+        for x, y in zip(eager[:3], fused[:3], strict=True):
+            torch.testing.assert_close(x, y, atol=1e-4, rtol=1e-4)

@@ -181,12 +181,15 @@ def bench_sim_command(
     = 10.0,
     threads: Annotated[int | None, typer.Option(help="Physics threads (default: all cores).")]
     = None,
+    compile_task: Annotated[bool, typer.Option(
+        "--compile/--no-compile", help="Fuse the task maths with torch.compile, as training "
+        "does (the one-off compile is timed apart).")] = True,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Task env-steps/s (physics + observations + rewards) against bare mj_step x4."""
     from ams.task.bench import bench_sim
 
-    result = bench_sim(robot, num_envs, seconds, threads)
+    result = bench_sim(robot, num_envs, seconds, threads, compile_task=compile_task)
     if as_json:
         print(json.dumps(result))
         return

@@ -16,13 +16,12 @@ import torch
 
 @dataclass
 class SimState:
-    """World-frame state of N robots; all bodies (pelvis first), quaternions wxyz."""
+    """World-frame state of N robots; all bodies (pelvis first)."""
 
     joint_pos: torch.Tensor  # (N, J)
     joint_vel: torch.Tensor  # (N, J)
     body_pos_w: torch.Tensor  # (N, B, 3)
-    body_quat_w: torch.Tensor  # (N, B, 4)
-    body_rot_w: torch.Tensor  # (N, B, 3, 3) the same orientations as matrices
+    body_rot_w: torch.Tensor  # (N, B, 3, 3) orientations
     body_lin_vel_w: torch.Tensor  # (N, B, 3) velocity of each body's frame origin
     body_ang_vel_w: torch.Tensor  # (N, B, 3)
     com_w: torch.Tensor  # (N, 3) whole-body centre of mass

@@ -2,7 +2,8 @@
 
 State lives in preallocated float32 numpy buffers that torch tensors view without copying. After the
 physics substeps each worker computes contact forces (mj_rnePostConstraint) and refreshes
-kinematics and velocities at the new state, so observations never lag the physics.
+kinematics and velocities at the new state, so observations never lag the physics; the
+copies into the buffers follow on the calling thread.
 """
 
 from __future__ import annotations
@@ -46,7 +47,6 @@ class MujocoCpuBackend:
         self.qpos = np.zeros((num_envs, model.nq), dtype=np.float32)
         self.qvel = np.zeros((num_envs, model.nv), dtype=np.float32)
         self.xpos = np.zeros((num_envs, nb, 3), dtype=np.float32)
-        self.xquat = np.zeros((num_envs, nb, 4), dtype=np.float32)
         self.xmat = np.zeros((num_envs, nb, 9), dtype=np.float32)
         self.cvel = np.zeros((num_envs, nb, 6), dtype=np.float32)
         self.com = np.zeros((num_envs, 3), dtype=np.float32)
@@ -58,21 +58,32 @@ class MujocoCpuBackend:
             self.ctrl[env] = data.ctrl
             self._refresh(env)
 
-    # -- per-environment work, run inside the pool ---------------------------------------
-    def _refresh(self, env: int) -> None:
-        model, data = self.models[env], self.datas[env]
+    # -- per-environment work ----------------------------------------------------------
+    @staticmethod
+    def _derive(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Contact forces and kinematics at the state the substeps ended in (mj_step leaves
+        them at the state before its last integration). C calls only: run in the pool."""
         mujoco.mj_rnePostConstraint(model, data)
-        self.cfrc[env] = data.cfrc_ext[1:]
         mujoco.mj_kinematics(model, data)
         mujoco.mj_comPos(model, data)
         mujoco.mj_comVel(model, data)
-        self.qpos[env] = data.qpos
-        self.qvel[env] = data.qvel
-        self.xpos[env] = data.xpos[1:]
-        self.xquat[env] = data.xquat[1:]
-        self.xmat[env] = data.xmat[1:]
-        self.cvel[env] = data.cvel[1:]
-        self.com[env] = data.subtree_com[1]
+
+    def _copy_out(self, envs) -> None:
+        """MjData → the shared float32 buffers. Holds the GIL, so it runs on the caller's
+        thread after the pool is done rather than contending with the workers."""
+        for env in envs:
+            data = self.datas[env]
+            self.qpos[env] = data.qpos
+            self.qvel[env] = data.qvel
+            self.xpos[env] = data.xpos[1:]
+            self.xmat[env] = data.xmat[1:]
+            self.cvel[env] = data.cvel[1:]
+            self.com[env] = data.subtree_com[1]
+            self.cfrc[env] = data.cfrc_ext[1:]
+
+    def _refresh(self, env: int) -> None:
+        self._derive(self.models[env], self.datas[env])
+        self._copy_out((env,))
 
     def _step_chunk(self, envs: np.ndarray) -> None:
         for env in envs:
@@ -80,7 +91,7 @@ class MujocoCpuBackend:
             data.ctrl[:] = self.ctrl[env]
             for _ in range(self.decimation):
                 mujoco.mj_step(model, data)
-            self._refresh(env)
+            self._derive(model, data)
 
     def _run(self, fn, envs_per_worker: list[np.ndarray]) -> None:
         if self._pool is None:
@@ -93,6 +104,7 @@ class MujocoCpuBackend:
     # -- the backend interface -----------------------------------------------------------
     def step(self) -> None:
         self._run(self._step_chunk, self._chunks)
+        self._copy_out(range(self.num_envs))
 
     def bare_physics_step(self) -> None:
         """Only ``mj_step`` × decimation on the same threads: the benchmark's baseline."""
@@ -146,7 +158,6 @@ class MujocoCpuBackend:
             joint_pos=qpos[:, self._qadr],
             joint_vel=qvel[:, self._vadr],
             body_pos_w=pos,
-            body_quat_w=torch.from_numpy(self.xquat),
             body_rot_w=torch.from_numpy(self.xmat).reshape(self.num_envs, -1, 3, 3),
             body_lin_vel_w=lin,
             body_ang_vel_w=ang,

@@ -116,6 +116,9 @@ class TaskConfig:
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
     decimation: int = 4
     threads: int | None = None
+    # Fuse the per-step torch maths with torch.compile (inductor, C++ on CPU): about 4× less
+    # task time per step for a one-off compile of ~30-60 s; off for short runs and tests.
+    compile: bool = False
 
 
 PRESETS: dict[str, TaskConfig] = {

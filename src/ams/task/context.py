@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 
 import torch
 
@@ -33,6 +32,9 @@ class StepContext:
     actions: torch.Tensor
     last_actions: torch.Tensor
     is_synthetic: torch.Tensor  # (N,) bool
+    # (N,) mean world-frame distance of the tracked bodies from the reference: the paper's
+    # failure measure, used by terminations and episode statistics alike.
+    body_deviation: torch.Tensor
 
     @property
     def anchor_pos(self) -> torch.Tensor:
@@ -54,11 +56,6 @@ class StepContext:
     def root_rot(self) -> torch.Tensor:
         return self.state.body_rot_w[:, 0]
 
-    @cached_property
-    def body_deviation(self) -> torch.Tensor:
-        """(N,) mean world-frame distance of the tracked bodies from the reference: the
-        paper's failure measure, used by terminations and episode statistics alike."""
-        return (self.body_pos - self.ref.body_pos_w).norm(dim=-1).mean(-1)
 
 
 def relative_reference(ref: ReferenceFrame, anchor: int, robot_anchor_pos: torch.Tensor,

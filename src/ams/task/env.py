@@ -25,6 +25,7 @@ from ams.task.randomization import NUM_OBSERVED, Randomizer
 from ams.task.rewards import PENALTIES, TERM_GROUPS, TRACKING
 from ams.task.rotations import quat_to_matrix, rotate, rotate_inverse
 from ams.task.terminations import terminations
+from ams.torch_compile import compiled
 
 SOFT_LIMIT_FACTOR = 0.9
 ACTION_CLIP = 10.0
@@ -126,6 +127,9 @@ class TrackingEnv:
         self.episode_records: list[EpisodeRecord] = []
         self.max_episode_steps = int(round(cfg.command.max_episode_s / self.step_dt))
         self.info = StepInfo()
+        if cfg.compile:
+            self._evaluate = compiled(self._evaluate)
+            self._observations = compiled(self._observations)
         self.reset()
 
     # -- set-up helpers ------------------------------------------------------------------
@@ -222,6 +226,7 @@ class TrackingEnv:
             contact_threshold_n,
             actions=self.actions, last_actions=self.last_actions,
             is_synthetic=self.bank.is_synthetic[self.motion],
+            body_deviation=(body_pos - ref.body_pos_w).norm(dim=-1).mean(-1),
         )
 
     def action_base(self) -> torch.Tensor:
@@ -251,12 +256,7 @@ class TrackingEnv:
         self.frame += 1
         self.episode_step += 1
 
-        ctx = self.context()
-        rules = terminations(ctx, self.cfg.terminations, self.end_effectors)
-        terminated = torch.stack(list(rules.values())).any(0)
-        time_out = (self.frame >= self.bank.lengths[self.motion] - 1) | (
-            self.episode_step >= self.max_episode_steps)
-        rewards = self.reward(ctx, terminated)
+        ctx, rules, terminated, time_out, rewards = self._evaluate()
         self.info.terminations = rules
         self.info.time_outs = time_out & ~terminated
         self.info.context = ctx
@@ -273,6 +273,16 @@ class TrackingEnv:
             self._reset_envs(done_ids)
             ctx = self.context()
         return self._observations(ctx), rewards, dones, self.info
+
+    def _evaluate(self):
+        """Context, terminations, timeouts and rewards after the physics: fixed-shape torch
+        maths over all environments, the part `torch.compile` fuses."""
+        ctx = self.context()
+        rules = terminations(ctx, self.cfg.terminations, self.end_effectors)
+        terminated = torch.stack(list(rules.values())).any(0)
+        time_out = (self.frame >= self.bank.lengths[self.motion] - 1) | (
+            self.episode_step >= self.max_episode_steps)
+        return ctx, rules, terminated, time_out, self.reward(ctx, terminated)
 
     def reward(self, ctx: StepContext, terminated: torch.Tensor) -> torch.Tensor:
         scope = self.cfg.balance_scope
@@ -299,12 +309,11 @@ class TrackingEnv:
 
     def _observations(self, ctx: StepContext) -> dict[str, torch.Tensor]:
         prop = obs.proprioception(ctx, self.default_joint_pos)
-        fresh = ~self._history_primed
-        self.history = torch.roll(self.history, -1, dims=1)
-        self.history[:, -1] = prop
-        if fresh.any():
-            self.history[fresh] = prop[fresh, None].expand(-1, self.history.shape[1], -1)
-            self._history_primed[fresh] = True
+        rolled = torch.cat([self.history[:, 1:], prop[:, None]], dim=1)
+        # A fresh episode's history is its first observation repeated.
+        self.history = torch.where(self._history_primed[:, None, None], rolled,
+                                   prop[:, None].expand_as(rolled))
+        self._history_primed = torch.ones_like(self._history_primed)
         steps = torch.tensor(self.cfg.command.future_steps)
         future_frame = self.frame[:, None] + steps
         motion = self.motion[:, None].expand_as(future_frame)
