@@ -132,7 +132,7 @@ def test_ablate_trains_evaluates_and_tabulates_each_row(tmp_path, g1_23):
     lib.add(balance)
     lib.save()
     rendered = run_ablation(lib.root, tmp_path / "ablate", max_iterations=1,
-                            presets=["ams", "no-adaptive"], num_envs=4)
+                            presets=["ams", "no-adaptive"], num_envs=4, compile=False)
     lines = rendered["md"].splitlines()
     assert lines[2].startswith("| AMS (ours) |")
     assert lines[3].startswith("| AMS w/o Adaptive Learning (AS+ARS) |")

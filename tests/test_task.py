@@ -133,6 +133,24 @@ def test_a_pushed_over_robot_terminates(g1_23, stand):
     assert env.episode_records[-1].failed and env.episode_records[-1].motion == 0
 
 
+def test_termination_scale_widens_the_tracking_rules_but_not_the_fall(g1_23, stand):
+    from ams.task.terminations import terminations
+
+    env = TrackingEnv(_preset(), g1_23, [stand], num_envs=1)
+    ctx = env.context()
+    lifted = ctx.body_pos + torch.tensor([0.0, 0.0, 0.3])  # every tracked body 0.3 m high
+    ctx = dataclasses.replace(ctx, body_pos=lifted,
+                              body_deviation=(lifted - ctx.ref.body_pos_w).norm(dim=-1).mean(-1))
+    rules = env.cfg.terminations
+    strict = terminations(ctx, rules, env.end_effectors)
+    lenient = terminations(ctx, rules, env.end_effectors, scale=torch.tensor(2.0))
+    assert strict["anchor_height"] and strict["end_effector_height"]
+    assert not lenient["anchor_height"] and not lenient["end_effector_height"]
+    low = dataclasses.replace(ctx, state=dataclasses.replace(
+        ctx.state, body_pos_w=ctx.state.body_pos_w * torch.tensor([1.0, 1.0, 0.1])))
+    assert terminations(low, rules, env.end_effectors, scale=torch.tensor(2.0))["fall"]
+
+
 @pytest.mark.parametrize("history, future", [(5, (1, 2, 4, 8)), (2, (1,))])
 def test_observation_sizes_match_the_config(g1_23, stand, history, future):
     cfg = _preset(future_steps=future)
@@ -197,7 +215,7 @@ def test_residual_actions_command_the_reference_joints(g1_23, real_clip_29, tmp_
     env.step(torch.zeros(2, 23))
     commanded = torch.from_numpy(env.backend.ctrl).float()
     torch.testing.assert_close(commanded, env.bank.joint_pos[torch.tensor([11, 51])])
-    with pytest.raises(Exception, match="action_offset must be default or reference"):
+    with pytest.raises(Exception, match="action_offset must be one of default, reference"):
         TrackingEnv(_preset(action_offset="sideways"), g1_23, [real], num_envs=1)
 
 
@@ -222,3 +240,20 @@ def test_compiled_task_maths_match_eager(g1_23, stand):
         assert torch.equal(eager[3], fused[3])
         for x, y in zip(eager[:3], fused[:3], strict=True):
             torch.testing.assert_close(x, y, atol=1e-4, rtol=1e-4)
+
+
+def test_feedforward_targets_stop_the_stance_legs_sagging(g1_23, stand):
+    """Replaying the reference joints alone, the soft PD lets the legs sag by torque/kp;
+    with the inverse-dynamics feedforward the same zero action holds the pose."""
+    sag = {}
+    for mode in ("reference", "feedforward"):
+        env = TrackingEnv(_preset(action_offset=mode), g1_23, [stand], num_envs=1)
+        env.reset_to(torch.arange(1), torch.zeros(1, dtype=torch.long),
+                     torch.zeros(1, dtype=torch.long))
+        for _ in range(15):
+            _, _, dones, info = env.step(torch.zeros(1, 23))
+            assert not dones.any()
+        ctx = info.context
+        sag[mode] = float((ctx.state.joint_pos - ctx.ref.joint_pos).abs().max())
+    assert sag["reference"] > 0.05  # rad: the knees and hips give under the robot's weight
+    assert sag["feedforward"] < 0.3 * sag["reference"]

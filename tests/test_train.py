@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from ams.learn import session
+from ams.learn.curriculum import TerminationCurriculum
 from ams.learn.rundir import RunDir
 from ams.motion.library import Library
 from ams.task.motions import standing_reference
@@ -30,15 +31,26 @@ def _small(**extra):
     return {"num_envs": 4, "max_iterations": 2, "seed": 3, **extra}
 
 
+def _teacher(**extra):
+    return _small(compile=False, **extra)  # a 2-iteration run does not repay compiling
+
+
 @pytest.fixture(scope="module")
 def teacher_run(library, tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "teacher"
-    trainer = session.new_teacher("ams", library, out, **_small())
+    trainer = session.new_teacher("ams", library, out, **_teacher())
     trainer.cfg.save_interval = 1
     trainer.cfg.adaptive_sampling.interval = 1
     trainer.cfg.reward_shaping.interval = 1
+    trainer.cfg.termination_curriculum = TerminationCurriculum(start_scale=2.0, iterations=2)
     assert trainer.train() == "max_iterations"
     return out
+
+
+def test_termination_curriculum_widens_thresholds_then_reaches_the_tasks(teacher_run):
+    rows = [json.loads(line) for line in (teacher_run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["Curriculum/termination_scale"] for r in rows] == [2.0, 1.5]
+    assert TerminationCurriculum(2.0, 600).scale(10_000) == 1.0
 
 
 def test_ppo_iterations_write_losses_checkpoints_and_events(teacher_run):
@@ -71,7 +83,7 @@ def test_resume_continues_iterations_and_adaptive_state(teacher_run, tmp_path):
 
 
 def test_ctrl_c_saves_a_checkpoint(library, tmp_path):
-    trainer = session.new_teacher("no-adaptive", library, tmp_path / "run", **_small(
+    trainer = session.new_teacher("no-adaptive", library, tmp_path / "run", **_teacher(
         max_iterations=50))
 
     def interrupt(iteration, logs):
@@ -109,6 +121,6 @@ def test_cli_errors_are_one_line(library, tmp_path):
 
 
 def test_a_run_stopped_before_its_first_iteration_still_saves(library, tmp_path):
-    trainer = session.new_teacher("ams", library, tmp_path / "run", **_small(max_iterations=0))
+    trainer = session.new_teacher("ams", library, tmp_path / "run", **_teacher(max_iterations=0))
     assert trainer.train() == "max_iterations"
     assert RunDir(tmp_path / "run").load_checkpoint()["iteration"] == 0

@@ -235,6 +235,9 @@ IterOpt = Annotated[int | None, typer.Option("--max-iterations", help="Stop at t
 TimeOpt = Annotated[float | None, typer.Option("--time-limit", help="Stop after MIN minutes.")]
 EnvsOpt = Annotated[int | None, typer.Option("--num-envs", help="Parallel environments.")]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed.")]
+CompileOpt = Annotated[bool | None, typer.Option(
+    "--compile/--no-compile", help="torch.compile the task maths (default: the budget's "
+    "choice, on; a one-off ~20-60 s that very short runs may skip).")]
 
 
 @app.command()
@@ -247,6 +250,7 @@ def train(
     budget: Annotated[str, typer.Option(help="laptop or gpu")] = "laptop",
     num_envs: EnvsOpt = None, max_iterations: IterOpt = None, time_limit: TimeOpt = None,
     seed: SeedOpt = None,
+    compile_task: CompileOpt = None,
     resume: Annotated[Path | None, typer.Option("--resume", help="Continue this run.")] = None,
 ) -> None:
     """Train a PPO teacher with adaptive sampling and adaptive reward shaping."""
@@ -257,7 +261,7 @@ def train(
             raise AmsError("ams train needs --motions LIB and --out RUN (or --resume RUN)")
         return session.new_teacher(preset, motions, out, budget, num_envs=num_envs,
                                    max_iterations=max_iterations, time_limit_min=time_limit,
-                                   seed=seed)
+                                   seed=seed, compile=compile_task)
 
     _start_or_resume(resume, new, max_iterations, time_limit, "teacher")
 
@@ -336,6 +340,7 @@ def ablate(
     presets: Annotated[str | None, typer.Option(
         help="Comma-separated rows (default: all of Table I).")] = None,
     num_envs: EnvsOpt = None,
+    compile_task: CompileOpt = None,
 ) -> None:
     """Train and evaluate every Table I row under one budget and seed; table + bar plot."""
     import torch
@@ -345,7 +350,8 @@ def ablate(
     torch.set_num_threads(1)
     rows = presets.split(",") if presets else None
     rendered = run_ablation(motions, out, budget, minutes_per_row, max_iterations, seed or 0,
-                            rows, num_envs, on_row=lambda p, stage: console.print(f"{p}: {stage}"))
+                            rows, num_envs, on_row=lambda p, stage: console.print(f"{p}: {stage}"),
+                            compile=compile_task)
     print(rendered["md"], end="")
     console.print(f"table and plot in {out}")
 

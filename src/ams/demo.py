@@ -13,6 +13,8 @@ from ams.errors import AmsError
 from ams.motion.library import Library
 from ams.motion.validate import check_clip
 
+COMPILE_MIN_MINUTES = 2.0  # shorter trainings do not repay torch.compile's one-off cost
+
 
 def build_library(lib_dir: Path, robot: str, synth_train: int, synth_test: int,
                   workers: int, log: Callable[[str], None]) -> Library:
@@ -69,7 +71,8 @@ def run_demo(out: Path, robot: str = "g1_23dof", train_minutes: float = 8.0,
     else:
         trainer = session.new_teacher("ams", out / "library", run, "laptop",
                                       num_envs=num_envs, time_limit_min=train_minutes,
-                                      max_iterations=100_000)
+                                      max_iterations=100_000,
+                                      compile=train_minutes >= COMPILE_MIN_MINUTES)
     log(f"train: PPO teacher (preset ams) for {train_minutes:g} min")
     reason = trainer.train(lambda it, logs: log(f"  iteration {it}: reward "
                                                 f"{logs.get('Reward/total', 0):.3f}")

@@ -18,7 +18,8 @@ from ams.learn.config import TRAIN_PRESETS
 def run_ablation(motions: Path, out: Path, budget: str = "laptop",
                  minutes_per_row: float | None = None, max_iterations: int | None = None,
                  seed: int = 0, presets: list[str] | None = None, num_envs: int | None = None,
-                 on_row: Callable[[str, str], None] | None = None) -> dict[str, str]:
+                 on_row: Callable[[str, str], None] | None = None,
+                 compile: bool | None = None) -> dict[str, str]:
     rows = presets or list(TRAIN_PRESETS)
     evals = []
     for preset in rows:
@@ -31,7 +32,7 @@ def run_ablation(motions: Path, out: Path, budget: str = "laptop",
                 trainer = session.new_teacher(preset, motions, run, budget,
                                               max_iterations=max_iterations,
                                               time_limit_min=minutes_per_row, seed=seed,
-                                              num_envs=num_envs)
+                                              num_envs=num_envs, compile=compile)
             if on_row:
                 on_row(preset, "training")
             trainer.train()

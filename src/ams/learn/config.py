@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 from ams.errors import AmsError
 from ams.learn.adaptive_sampling import AdaptiveSamplingConfig
+from ams.learn.curriculum import TerminationCurriculum
 from ams.learn.reward_shaping import RewardShapingConfig
 from ams.task.config import TaskConfig, task_preset
 
@@ -42,6 +43,7 @@ class TrainConfig:
     adaptive_sampling: AdaptiveSamplingConfig | None = field(
         default_factory=AdaptiveSamplingConfig)
     reward_shaping: RewardShapingConfig | None = field(default_factory=RewardShapingConfig)
+    termination_curriculum: TerminationCurriculum | None = None
     num_envs: int = 64
     max_iterations: int = 1000
     time_limit_min: float | None = None
@@ -62,18 +64,24 @@ TRAIN_PRESETS: dict[str, tuple[str, bool, bool]] = {
 }
 
 # Compute budgets. `gpu` is the field's scale and settings. `laptop` fits 2 CPU cores and
-# ~150× fewer samples: residual actions about the reference and less exploration noise.
+# ~150× fewer samples: residual actions about the reference, less exploration noise and a
+# fixed learning rate. With 3,072 samples per iteration rsl-rl's KL-adaptive rate falls to
+# its 1e-5 floor within the first iteration and stays there (measured: KL > 0.02 even at
+# 1e-5); a fixed 3e-4 gave ~10 % longer episodes after 200 iterations.
 BUDGETS: dict[str, dict] = {
     "laptop": dict(num_envs=128, max_iterations=100_000, time_limit_min=55.0,
-                   ppo=dict(hidden_dims=(256, 128, 128), init_std=0.5),
-                   command=dict(action_offset="reference")),
+                   ppo=dict(hidden_dims=(256, 128, 128), init_std=0.5, schedule="fixed",
+                            learning_rate=3e-4),
+                   command=dict(action_offset="reference"), compile=True),
     "gpu": dict(num_envs=4096, max_iterations=30000, time_limit_min=None, ppo={},
-                command={}),
+                command={}, compile=True),
 }
 
 
-def train_config(preset: str = "ams", budget: str = "laptop", **overrides) -> TrainConfig:
-    """The resolved configuration of a preset under a budget, with overrides on top."""
+def train_config(preset: str = "ams", budget: str = "laptop", compile: bool | None = None,
+                 **overrides) -> TrainConfig:
+    """The resolved configuration of a preset under a budget, with overrides on top;
+    ``compile`` (torch.compile of the task maths) defaults to the budget's choice."""
     if preset not in TRAIN_PRESETS:
         raise AmsError(f"unknown preset {preset!r}; choose one of {', '.join(TRAIN_PRESETS)}")
     if budget not in BUDGETS:
@@ -82,6 +90,7 @@ def train_config(preset: str = "ams", budget: str = "laptop", **overrides) -> Tr
     spec = BUDGETS[budget]
     task = task_preset(task_name)
     task.command = dataclasses.replace(task.command, **spec["command"])
+    task.compile = spec["compile"] if compile is None else compile
     cfg = TrainConfig(
         preset=preset, budget=budget, task=task, time_limit_min=spec["time_limit_min"],
         ppo=dataclasses.replace(PpoConfig(), **spec["ppo"]),

@@ -41,8 +41,9 @@ def new_student(teacher_run: Path, out: Path, motions: Path | None = None,
         raise AmsError(f"{out} already holds a run; use --resume {out} to continue it")
     teacher_cfg = from_dict(TrainConfig, meta["train"])
     motions = motions or Path(meta["motions"])
-    cfg = dataclasses.replace(teacher_cfg, **{k: v for k, v in overrides.items()
-                                              if v is not None})
+    # DAgger labels states under the task's own terminations: no curriculum for the student.
+    cfg = dataclasses.replace(teacher_cfg, termination_curriculum=None,
+                              **{k: v for k, v in overrides.items() if v is not None})
     state = teacher.load_checkpoint()
     student = Distiller(cfg, teacher_cfg, state, load_library_clips(motions), out)
     RunDir(out).write_config({"kind": "student", "motions": str(motions.resolve()),

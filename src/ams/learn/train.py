@@ -140,6 +140,9 @@ class Trainer:
     def iterate(self) -> dict[str, float]:
         """One PPO iteration: rollout, update, adaptive learning; returns its scalars."""
         start = time.perf_counter()
+        curriculum = self.cfg.termination_curriculum
+        if curriculum:
+            self.env.termination_scale.fill_(curriculum.scale(self.iteration))
         obs = self.venv.get_observations()
         term_sums: dict[str, float] = {}
         steps = self.cfg.ppo.num_steps_per_env
@@ -173,6 +176,7 @@ class Trainer:
         logs["Perf/steps_per_s"] = steps * self.env.num_envs / (time.perf_counter() - start)
         logs["Perf/collect_s"] = collect
         logs["Policy/learning_rate"] = float(self.alg.learning_rate)
+        logs["Curriculum/termination_scale"] = float(self.env.termination_scale)
         if self.alg.get_policy().distribution is not None:
             logs["Policy/action_std"] = float(self.alg.get_policy().output_std.detach().mean())
         logs.update(self._adapt())

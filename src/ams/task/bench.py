@@ -1,8 +1,9 @@
 """`ams bench sim`: the tracking task's speed against bare physics in the same run.
 
 Both sides step the same model on the same thread pool; rounds alternate so a busy machine
-slows both alike. The task side includes observations, rewards, terminations and resets; by default its torch
-maths is compiled, as in training, and the compile is timed apart as warm-up.
+slows both alike. The task side includes observations, rewards, terminations and resets; by
+default its torch maths is compiled, as in training, and the compile is timed apart as
+warm-up.
 """
 
 from __future__ import annotations

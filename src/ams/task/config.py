@@ -28,9 +28,11 @@ class CommandConfig:
     init_joint_noise: float = 0.05  # rad, added to the reference joints at reset
     init_root_noise: float = 0.02  # m, xy
     max_episode_s: float = 10.0
-    # PD targets are `offset + scale·a`: the default pose (BeyondMimic, the paper) or the
+    # PD targets are `offset + scale·a`: the default pose (BeyondMimic, the paper), the
     # reference's joints at the current frame (residual tracking: zero action replays the
-    # reference, so far fewer samples are needed; the student observes those joints too).
+    # reference, so far fewer samples are needed; the student observes those joints too), or
+    # "feedforward": those joints plus the offset that supplies the frame's inverse-dynamics
+    # torques (task/feedforward.py), so that the stance leg does not sag under the soft gains.
     action_offset: str = "default"
 
 

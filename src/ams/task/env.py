@@ -28,6 +28,7 @@ from ams.task.terminations import terminations
 from ams.torch_compile import compiled
 
 SOFT_LIMIT_FACTOR = 0.9
+ACTION_OFFSETS = ("default", "reference", "feedforward")
 ACTION_CLIP = 10.0
 
 
@@ -83,10 +84,11 @@ class TrackingEnv:
         self.foot_sites_local = self._foot_site_offsets()
         self.end_effectors = [self.bodies.index(b) for b in self.bodies
                               if "ankle" in b or "wrist" in b]
-        if cfg.command.action_offset not in ("default", "reference"):
-            raise AmsError(f"action_offset must be default or reference, got "
+        if cfg.command.action_offset not in ACTION_OFFSETS:
+            raise AmsError(f"action_offset must be one of {', '.join(ACTION_OFFSETS)}, got "
                            f"{cfg.command.action_offset!r}")
-        self.bank = MotionBank(clips, robot, self.bodies, fps=1.0 / self.step_dt)
+        self.bank = MotionBank(clips, robot, self.bodies, fps=1.0 / self.step_dt,
+                               feedforward=cfg.command.action_offset == "feedforward")
         self.num_motions = self.bank.num_motions
         self.num_actions = robot.num_dof
         self.default_joint_pos = torch.tensor(robot.default_joint_pos, dtype=torch.float32)
@@ -127,9 +129,12 @@ class TrackingEnv:
         self.episode_records: list[EpisodeRecord] = []
         self.max_episode_steps = int(round(cfg.command.max_episode_s / self.step_dt))
         self.info = StepInfo()
+        # Widens the tracking terminations (a training curriculum sets it; evaluation and
+        # the paper's rules use 1). A tensor, so that changing it never recompiles.
+        self.termination_scale = torch.ones(())
         if cfg.compile:
-            self._evaluate = compiled(self._evaluate)
-            self._observations = compiled(self._observations)
+            for name in ("_joint_targets", "_evaluate", "_observations", "_observe"):
+                setattr(self, name, compiled(getattr(self, name)))
         self.reset()
 
     # -- set-up helpers ------------------------------------------------------------------
@@ -157,7 +162,7 @@ class TrackingEnv:
     # -- episode control -----------------------------------------------------------------
     def reset(self) -> dict[str, torch.Tensor]:
         self._reset_envs(torch.arange(self.num_envs))
-        return self._observations(self.context())
+        return self._observe()
 
     def _reset_envs(self, ids: torch.Tensor) -> None:
         """Reference state initialisation: a motion by sampling probability, a start frame
@@ -176,7 +181,7 @@ class TrackingEnv:
         """Start the given environments on (motion, frame), e.g. frame 0 for evaluation;
         returns the observations of all environments."""
         self._start(ids, motion, frame)
-        return self._observations(self.context())
+        return self._observe()
 
     def _start(self, ids: torch.Tensor, motion: torch.Tensor, frame: torch.Tensor) -> None:
         n = len(ids)
@@ -231,23 +236,20 @@ class TrackingEnv:
 
     def action_base(self) -> torch.Tensor:
         """What a zero action commands: the default pose, or the reference's joints at the
-        frame this step moves to."""
-        if self.cfg.command.action_offset == "reference":
-            return self.bank.joint_pos[self.bank.flat_index(self.motion, self.frame + 1)]
-        return self.default_joint_pos.expand(self.num_envs, -1)
+        frame this step moves to (plus, for "feedforward", the offset that supplies that
+        frame's inverse-dynamics torques)."""
+        mode = self.cfg.command.action_offset
+        if mode == "default":
+            return self.default_joint_pos.expand(self.num_envs, -1)
+        i = self.bank.flat_index(self.motion, self.frame + 1)
+        if mode == "feedforward":
+            return self.bank.joint_pos[i] + self.bank.feedforward[i]
+        return self.bank.joint_pos[i]
 
     # -- the step ------------------------------------------------------------------------
     def step(self, actions: torch.Tensor):
         """Advance one policy period; returns (observations, rewards, dones, info)."""
-        actions = actions.detach().float().clamp(-ACTION_CLIP, ACTION_CLIP)
-        self.last_actions = self.actions
-        self.actions = actions
-        self.action_queue = torch.roll(self.action_queue, 1, dims=0)
-        self.action_queue[0] = actions
-        applied = self.action_queue[self.randomizer.delay, torch.arange(self.num_envs)] \
-            if self.action_queue.shape[0] > 1 else actions
-        offset = self.randomizer.joint_offset if self.randomizer.enabled else 0.0
-        self.backend.set_targets(self.action_base() + offset + self.action_scale * applied)
+        self.backend.set_targets(self._joint_targets(actions.detach()))
         if self.randomizer.enabled:
             due, delta = self.randomizer.pushes(self.episode_step.numpy() * self.step_dt)
             if len(due):
@@ -271,14 +273,30 @@ class TrackingEnv:
                 float(self.error_sum[env]) / max(steps, 1), float(self.error_max[env]), steps))
         if len(done_ids):
             self._reset_envs(done_ids)
-            ctx = self.context()
+            return self._observe(), rewards, dones, self.info
         return self._observations(ctx), rewards, dones, self.info
+
+    def _joint_targets(self, actions: torch.Tensor) -> torch.Tensor:
+        """Actions → PD targets, through the per-env action delay and calibration offset."""
+        actions = actions.float().clamp(-ACTION_CLIP, ACTION_CLIP)
+        self.last_actions = self.actions
+        self.actions = actions
+        self.action_queue = torch.cat([actions[None], self.action_queue[:-1]])
+        applied = self.action_queue[self.randomizer.delay, torch.arange(self.num_envs)] \
+            if self.action_queue.shape[0] > 1 else actions
+        offset = self.randomizer.joint_offset if self.randomizer.enabled else 0.0
+        return self.action_base() + offset + self.action_scale * applied
+
+    def _observe(self) -> dict[str, torch.Tensor]:
+        """Observations of the current state (after resets moved some environments)."""
+        return self._observations(self.context())
 
     def _evaluate(self):
         """Context, terminations, timeouts and rewards after the physics: fixed-shape torch
         maths over all environments, the part `torch.compile` fuses."""
         ctx = self.context()
-        rules = terminations(ctx, self.cfg.terminations, self.end_effectors)
+        rules = terminations(ctx, self.cfg.terminations, self.end_effectors,
+                             self.termination_scale)
         terminated = torch.stack(list(rules.values())).any(0)
         time_out = (self.frame >= self.bank.lengths[self.motion] - 1) | (
             self.episode_step >= self.max_episode_steps)

@@ -16,6 +16,7 @@ from ams.errors import AmsError
 from ams.motion.clip import Clip, clip_from_joints
 from ams.robot import Robot
 from ams.robot.kinematics import forward_kinematics
+from ams.task.feedforward import feedforward_offsets
 from ams.task.rotations import quat_to_matrix
 
 
@@ -39,7 +40,7 @@ class MotionBank:
     """Frames of every clip as tensors plus per-motion metadata."""
 
     def __init__(self, clips: list[Clip], robot: Robot, tracked_bodies: list[str],
-                 fps: float):
+                 fps: float, feedforward: bool = False):
         if not clips:
             raise AmsError("the motion library is empty")
         for clip in clips:
@@ -76,6 +77,10 @@ class MotionBank:
         self.com_w = torch.from_numpy(np.concatenate([k.com for k in kin]).astype(np.float32))
         self.foot_pos_w = torch.from_numpy(
             np.concatenate([k.foot_pos for k in kin]).astype(np.float32))
+        # PD target offsets that supply each frame's inverse-dynamics torques (feedforward.py)
+        self.feedforward = torch.from_numpy(np.concatenate(
+            [feedforward_offsets(robot, c) for c in clips]).astype(np.float32)) \
+            if feedforward else torch.zeros_like(self.joint_pos)
         self._pack()
 
     @property

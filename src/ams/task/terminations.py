@@ -8,17 +8,19 @@ from ams.task.config import TerminationConfig
 from ams.task.context import StepContext
 
 
-def terminations(ctx: StepContext, cfg: TerminationConfig, end_effectors: list[int]
-                 ) -> dict[str, torch.Tensor]:
-    """Each rule's (N,) bool; end_effectors index tracked bodies (feet and hands)."""
+def terminations(ctx: StepContext, cfg: TerminationConfig, end_effectors: list[int],
+                 scale: torch.Tensor | float = 1.0) -> dict[str, torch.Tensor]:
+    """Each rule's (N,) bool; end_effectors index tracked bodies (feet and hands).
+    ``scale`` widens the tracking thresholds (anchor height and tilt, end-effector height,
+    body deviation) for a termination curriculum; the fall rule never moves."""
     # z of gravity in the anchor frame is −R[2, 2]; compare robot and reference.
     tilt = (ctx.anchor_rot[:, 2, 2] - ctx.ref_anchor_rot[:, 2, 2]).abs()
     ee_dz = (ctx.body_pos[:, end_effectors, 2] - ctx.ref.body_pos_w[:, end_effectors, 2]).abs()
     return {
         "anchor_height": (ctx.anchor_pos[:, 2] - ctx.ref_anchor_pos[:, 2]).abs()
-        > cfg.anchor_height,
-        "anchor_tilt": tilt > cfg.anchor_tilt,
-        "end_effector_height": (ee_dz > cfg.end_effector_height).any(-1),
-        "body_deviation": ctx.body_deviation > cfg.mean_body_deviation,
+        > cfg.anchor_height * scale,
+        "anchor_tilt": tilt > cfg.anchor_tilt * scale,
+        "end_effector_height": (ee_dz > cfg.end_effector_height * scale).any(-1),
+        "body_deviation": ctx.body_deviation > cfg.mean_body_deviation * scale,
         "fall": ctx.state.body_pos_w[:, 0, 2] < cfg.fall_height,
     }
