@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass, field
 
@@ -67,14 +68,17 @@ TRAIN_PRESETS: dict[str, tuple[str, bool, bool]] = {
 # ~150× fewer samples: residual actions about the reference, less exploration noise and a
 # fixed learning rate. With 3,072 samples per iteration rsl-rl's KL-adaptive rate falls to
 # its 1e-5 floor within the first iteration and stays there (measured: KL > 0.02 even at
-# 1e-5); a fixed 3e-4 gave ~10 % longer episodes after 200 iterations.
+# 1e-5); a fixed 3e-4 gave ~10 % longer episodes after 200 iterations. The termination
+# curriculum tracked ~3.5 % more evaluation frames after 15 minutes in two paired runs.
 BUDGETS: dict[str, dict] = {
     "laptop": dict(num_envs=128, max_iterations=100_000, time_limit_min=55.0,
                    ppo=dict(hidden_dims=(256, 128, 128), init_std=0.5, schedule="fixed",
                             learning_rate=3e-4),
-                   command=dict(action_offset="reference"), compile=True),
+                   command=dict(action_offset="reference"), compile=True,
+                   termination_curriculum=TerminationCurriculum(start_scale=2.0,
+                                                                iterations=600)),
     "gpu": dict(num_envs=4096, max_iterations=30000, time_limit_min=None, ppo={},
-                command={}, compile=True),
+                command={}, compile=True, termination_curriculum=None),
 }
 
 
@@ -97,6 +101,7 @@ def train_config(preset: str = "ams", budget: str = "laptop", compile: bool | No
         adaptive_sampling=AdaptiveSamplingConfig() if use_as else None,
         reward_shaping=RewardShapingConfig() if use_ars else None,
         num_envs=spec["num_envs"], max_iterations=spec["max_iterations"],
+        termination_curriculum=copy.deepcopy(spec["termination_curriculum"]),
     )
     return dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
 
