@@ -45,6 +45,8 @@ class TrainConfig:
         default_factory=AdaptiveSamplingConfig)
     reward_shaping: RewardShapingConfig | None = field(default_factory=RewardShapingConfig)
     termination_curriculum: TerminationCurriculum | None = None
+    # DAgger is supervised regression: rsl-rl Distillation's 1e-3, whatever PPO's rate is.
+    distill_learning_rate: float = 1e-3
     num_envs: int = 64
     max_iterations: int = 1000
     time_limit_min: float | None = None

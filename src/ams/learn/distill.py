@@ -20,7 +20,7 @@ def distill_cfg(cfg: TrainConfig, teacher_cfg: TrainConfig) -> dict:
         "obs_groups": {"student": ["student"], "teacher": ["teacher"]},
         "multi_gpu": None,
         "algorithm": {"class_name": "rsl_rl.algorithms.Distillation",
-                      "learning_rate": cfg.ppo.learning_rate, "num_learning_epochs": 1,
+                      "learning_rate": cfg.distill_learning_rate, "num_learning_epochs": 1,
                       "gradient_length": cfg.ppo.num_steps_per_env, "max_grad_norm": 1.0,
                       "loss_type": "mse"},
         "student": {"class_name": "rsl_rl.models.MLPModel",
