@@ -57,7 +57,6 @@ class StepContext:
         return self.state.body_rot_w[:, 0]
 
 
-
 def relative_reference(ref: ReferenceFrame, anchor: int, robot_anchor_pos: torch.Tensor,
                        robot_anchor_rot: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Reference bodies re-anchored at the robot (its xy, the reference's z, yaw offset

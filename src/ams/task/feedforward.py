@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+from scipy.spatial.transform import Rotation
 
+from ams.motion import quat
 from ams.motion.clip import Clip
 from ams.robot import Robot
 
@@ -65,10 +67,6 @@ def feedforward_offsets(robot: Robot, clip: Clip) -> np.ndarray:
     return (reference_torques(robot, clip) + robot.kd * clip.joint_vel) / robot.kp
 
 
-def _local(quat: np.ndarray, vec: np.ndarray) -> np.ndarray:
+def _local(quat_wxyz: np.ndarray, vec: np.ndarray) -> np.ndarray:
     """World vectors (T, 3) in the frames of unit quaternions (T, 4) wxyz: Rᵀv."""
-    w, xyz = quat[:, :1].astype(np.float64), quat[:, 1:].astype(np.float64)
-    v = vec.astype(np.float64)
-    # Rᵀv = v − 2w(u×v) + 2u×(u×v) for q = (w, u)
-    uv = np.cross(xyz, v)
-    return v - 2.0 * w * uv + 2.0 * np.cross(xyz, uv)
+    return Rotation.from_quat(quat.wxyz_to_xyzw(quat_wxyz)).apply(vec, inverse=True)

@@ -77,10 +77,11 @@ class MotionBank:
         self.com_w = torch.from_numpy(np.concatenate([k.com for k in kin]).astype(np.float32))
         self.foot_pos_w = torch.from_numpy(
             np.concatenate([k.foot_pos for k in kin]).astype(np.float32))
-        # PD target offsets that supply each frame's inverse-dynamics torques (feedforward.py)
+        # PD target offsets that supply each frame's inverse-dynamics torques (feedforward.py);
+        # built only for the "feedforward" action offset.
         self.feedforward = torch.from_numpy(np.concatenate(
             [feedforward_offsets(robot, c) for c in clips]).astype(np.float32)) \
-            if feedforward else torch.zeros_like(self.joint_pos)
+            if feedforward else None
         self._pack()
 
     @property
