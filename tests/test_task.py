@@ -248,6 +248,7 @@ def test_feedforward_targets_stop_the_stance_legs_sagging(g1_23, stand):
     sag = {}
     for mode in ("reference", "feedforward"):
         env = TrackingEnv(_preset(action_offset=mode), g1_23, [stand], num_envs=1)
+        env.keep_context = True
         env.reset_to(torch.arange(1), torch.zeros(1, dtype=torch.long),
                      torch.zeros(1, dtype=torch.long))
         for _ in range(15):

@@ -44,6 +44,7 @@ def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
     for start in range(0, len(clips), batch):
         group = clips[start:start + batch]
         env = TrackingEnv(cfg, robot, group, len(group), seed=seed)
+        env.keep_context = True
         ids = torch.arange(len(group))
         obs = env.reset_to(ids, ids, torch.zeros_like(ids))
         policy = policy or make_policy(obs, env.num_actions)

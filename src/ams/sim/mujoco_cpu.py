@@ -37,7 +37,10 @@ class MujocoCpuBackend:
                        else [robot.model] * num_envs)
         self.datas = [mujoco.MjData(m) for m in self.models]
         self.threads = max(1, min(threads or os.cpu_count() or 1, num_envs))
-        self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+        # The calling thread steps the first chunk itself: a thread that blocks while others
+        # work wakes up to cold caches (on a VM, a descheduled vCPU), and the task maths that
+        # follows the physics on it ran 2-3x slower than on a thread kept busy.
+        self._pool = ThreadPoolExecutor(self.threads - 1) if self.threads > 1 else None
         self._chunks = [np.arange(k, num_envs, self.threads) for k in range(self.threads)]
         model = robot.model
         nb = model.nbody - 1
@@ -53,8 +56,24 @@ class MujocoCpuBackend:
         self.cfrc = np.zeros((num_envs, nb, 6), dtype=np.float32)
         self._base_gain = model.actuator_gainprm[:, 0].copy()
         self._base_bias = model.actuator_biasprm[:, :3].copy()
+        # MjData arrays are fixed views into each data's memory: take them once, not per copy.
+        self._views = [(d.qpos, d.qvel, d.xpos[1:], d.xmat[1:], d.cvel[1:], d.subtree_com[1],
+                        d.cfrc_ext[1:]) for d in self.datas]
+        self._buffers = (self.qpos, self.qvel, self.xpos, self.xmat, self.cvel, self.com,
+                         self.cfrc)
+        self.raw = tuple(torch.from_numpy(b) for b in self._buffers)
+        self._joint_qpos = torch.as_tensor(self._qadr, dtype=torch.long)
+        self._joint_qvel = torch.as_tensor(self._vadr, dtype=torch.long)
+        # A full integration state (time 0, no warm start, no applied forces) that a reset
+        # fills with qpos, qvel and ctrl: one mj_setState instead of mj_resetData's clearing.
+        self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        self._state_size = mujoco.mj_stateSize(model, self._state_spec)
+        self._state_template = np.zeros(self._state_size)
         for env, data in enumerate(self.datas):
             mujoco.mj_resetDataKeyframe(self.models[env], data, model.key("default").id)
+            if env == 0:
+                mujoco.mj_getState(model, data, self._state_template, self._state_spec)
+                self._state_slices = self._integration_slices(model)
             self.ctrl[env] = data.ctrl
             self._refresh(env)
 
@@ -71,15 +90,10 @@ class MujocoCpuBackend:
     def _copy_out(self, envs) -> None:
         """MjData → the shared float32 buffers. Holds the GIL, so it runs on the caller's
         thread after the pool is done rather than contending with the workers."""
+        buffers, views = self._buffers, self._views
         for env in envs:
-            data = self.datas[env]
-            self.qpos[env] = data.qpos
-            self.qvel[env] = data.qvel
-            self.xpos[env] = data.xpos[1:]
-            self.xmat[env] = data.xmat[1:]
-            self.cvel[env] = data.cvel[1:]
-            self.com[env] = data.subtree_com[1]
-            self.cfrc[env] = data.cfrc_ext[1:]
+            for buffer, view in zip(buffers, views[env], strict=True):
+                buffer[env] = view
 
     def _refresh(self, env: int) -> None:
         self._derive(self.models[env], self.datas[env])
@@ -94,12 +108,11 @@ class MujocoCpuBackend:
             self._derive(model, data)
 
     def _run(self, fn, envs_per_worker: list[np.ndarray]) -> None:
-        if self._pool is None:
-            for envs in envs_per_worker:
-                fn(envs)
-        else:
-            for future in [self._pool.submit(fn, envs) for envs in envs_per_worker]:
-                future.result()
+        first, *rest = envs_per_worker
+        futures = [self._pool.submit(fn, envs) for envs in rest] if self._pool else []
+        fn(first)
+        for future in futures:
+            future.result()
 
     # -- the backend interface -----------------------------------------------------------
     def step(self) -> None:
@@ -117,16 +130,35 @@ class MujocoCpuBackend:
     def set_targets(self, joint_targets: torch.Tensor) -> None:
         self.ctrl[:] = joint_targets.detach().cpu().numpy()
 
+    @staticmethod
+    def _integration_slices(model: mujoco.MjModel) -> dict[str, slice]:
+        """Where qpos, qvel and ctrl sit in an mjSTATE_INTEGRATION vector (the state's
+        fields are laid out in mjtState bit order)."""
+        slices, offset = {}, 0
+        for bit in range(int(mujoco.mjtState.mjNSTATE)):
+            element = mujoco.mjtState(1 << bit)
+            if not int(element) & int(mujoco.mjtState.mjSTATE_INTEGRATION):
+                continue
+            size = mujoco.mj_stateSize(model, element)
+            slices[element.name] = slice(offset, offset + size)
+            offset += size
+        return {"qpos": slices["mjSTATE_QPOS"], "qvel": slices["mjSTATE_QVEL"],
+                "ctrl": slices["mjSTATE_CTRL"]}
+
     def reset(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        for row, env in enumerate(np.asarray(env_ids)):
+        env_ids = np.asarray(env_ids)
+        states = np.tile(self._state_template, (len(env_ids), 1))
+        where = self._state_slices
+        states[:, where["qpos"]] = qpos
+        states[:, where["qvel"]] = qvel
+        states[:, where["ctrl"]] = qpos[:, self._qadr]
+        self.ctrl[env_ids] = states[:, where["ctrl"]]
+        for row, env in enumerate(env_ids):
             model, data = self.models[env], self.datas[env]
-            mujoco.mj_resetData(model, data)
-            data.qpos[:] = qpos[row]
-            data.qvel[:] = qvel[row]
-            data.ctrl[:] = qpos[row][self._qadr]
-            self.ctrl[env] = data.ctrl
+            mujoco.mj_setState(model, data, states[row], self._state_spec)
             mujoco.mj_forward(model, data)
-            self._refresh(env)
+            mujoco.mj_rnePostConstraint(model, data)  # mj_forward leaves cfrc_ext stale
+        self._copy_out(env_ids)
 
     def add_root_velocity(self, env_ids: np.ndarray, delta: np.ndarray) -> None:
         for row, env in enumerate(np.asarray(env_ids)):
@@ -147,22 +179,24 @@ class MujocoCpuBackend:
 
     @property
     def state(self) -> SimState:
-        qpos = torch.from_numpy(self.qpos)
-        qvel = torch.from_numpy(self.qvel)
-        pos = torch.from_numpy(self.xpos)
-        cvel = torch.from_numpy(self.cvel)
+        return self.state_from(self.raw)
+
+    def state_from(self, raw: tuple[torch.Tensor, ...]) -> SimState:
+        """The task's view of the buffers: torch maths only, so it runs inside the task's
+        compiled step."""
+        qpos, qvel, pos, xmat, cvel, com, cfrc = raw
         ang = cvel[..., :3]
         # cvel is the spatial velocity about the subtree CoM; move it to each body origin.
-        lin = cvel[..., 3:] + torch.cross(ang, pos - torch.from_numpy(self.com)[:, None], dim=-1)
+        lin = cvel[..., 3:] + torch.cross(ang, pos - com[:, None], dim=-1)
         return SimState(
-            joint_pos=qpos[:, self._qadr],
-            joint_vel=qvel[:, self._vadr],
+            joint_pos=qpos[:, self._joint_qpos],
+            joint_vel=qvel[:, self._joint_qvel],
             body_pos_w=pos,
-            body_rot_w=torch.from_numpy(self.xmat).reshape(self.num_envs, -1, 3, 3),
+            body_rot_w=xmat.reshape(xmat.shape[0], -1, 3, 3),
             body_lin_vel_w=lin,
             body_ang_vel_w=ang,
-            com_w=torch.from_numpy(self.com),
-            contact_force=torch.from_numpy(self.cfrc[..., 3:]).norm(dim=-1),
+            com_w=com,
+            contact_force=cfrc[..., 3:].norm(dim=-1),
         )
 
     def close(self) -> None:

@@ -8,7 +8,7 @@ import torch
 
 from ams.sim.backend import SimState
 from ams.task.motions import ReferenceFrame
-from ams.task.rotations import rotate, yaw_matrix
+from ams.task.rotations import compose, compose_transposed, rotate, yaw_matrix
 
 
 @dataclass
@@ -65,13 +65,13 @@ def relative_reference(ref: ReferenceFrame, anchor: int, robot_anchor_pos: torch
     ref_anchor_pos = ref.body_pos_w[:, anchor]
     ref_anchor_rot = ref.body_rot_w[:, anchor]
     delta_pos = torch.cat([robot_anchor_pos[:, :2], ref_anchor_pos[:, 2:]], dim=-1)
-    delta_rot = yaw_matrix(robot_anchor_rot @ ref_anchor_rot.transpose(-1, -2))[:, None]
+    delta_rot = yaw_matrix(compose_transposed(robot_anchor_rot, ref_anchor_rot))[:, None]
     pos = delta_pos[:, None] + rotate(delta_rot, ref.body_pos_w - ref_anchor_pos[:, None])
-    return pos, delta_rot @ ref.body_rot_w
+    return pos, compose(delta_rot, ref.body_rot_w)
 
 
 def in_frame(pos: torch.Tensor, rot: torch.Tensor, frame_pos: torch.Tensor,
              frame_rot: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Points (N, K, 3) and rotations (N, K, 3, 3) expressed in frames (N, 3), (N, 3, 3)."""
     inverse = frame_rot.transpose(-1, -2)[:, None]
-    return rotate(inverse, pos - frame_pos[:, None]), inverse @ rot
+    return rotate(inverse, pos - frame_pos[:, None]), compose(inverse, rot)

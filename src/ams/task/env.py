@@ -17,19 +17,17 @@ from ams.motion.clip import Clip
 from ams.robot import Robot
 from ams.sim import MujocoCpuBackend
 from ams.sim.backend import SimBackend
+from ams.task import kernels
 from ams.task import observations as obs
 from ams.task.config import TaskConfig
-from ams.task.context import StepContext, relative_reference
+from ams.task.context import StepContext
 from ams.task.motions import MotionBank
 from ams.task.randomization import NUM_OBSERVED, Randomizer
-from ams.task.rewards import PENALTIES, TERM_GROUPS, TRACKING
-from ams.task.rotations import quat_to_matrix, rotate, rotate_inverse
-from ams.task.terminations import terminations
+from ams.task.rewards import TERM_GROUPS
 from ams.torch_compile import compiled
 
 SOFT_LIMIT_FACTOR = 0.9
 ACTION_OFFSETS = ("default", "reference", "feedforward")
-ACTION_CLIP = 10.0
 
 
 def tracked_bodies(robot: Robot) -> list[str]:
@@ -123,7 +121,6 @@ class TrackingEnv:
         max_delay = cfg.randomization.action_delay_steps[1] if cfg.randomization.enabled else 0
         self.action_queue = torch.zeros(max_delay + 1, n, j)
         self.history = torch.zeros(n, cfg.observations.history, 3 * j + 6)
-        self._history_primed = torch.zeros(n, dtype=torch.bool)
         self.error_sum = torch.zeros(n)
         self.error_max = torch.zeros(n)
         self.episode_records: list[EpisodeRecord] = []
@@ -132,9 +129,25 @@ class TrackingEnv:
         # Widens the tracking terminations (a training curriculum sets it; evaluation and
         # the paper's rules use 1). A tensor, so that changing it never recompiles.
         self.termination_scale = torch.ones(())
-        if cfg.compile:
-            for name in ("_joint_targets", "_evaluate", "_observations", "_observe"):
-                setattr(self, name, compiled(getattr(self, name)))
+        # Put each step's StepContext (pre-reset state) in ``info.context``: evaluation
+        # reads it; training does not need it.
+        self.keep_context = False
+        self.spec = kernels.StepSpec(
+            cfg=cfg, bank=self.bank, state_from=self.backend.state_from,
+            body_index=self.body_index, anchor=self.anchor, feet=tuple(self.feet),
+            foot_sites_local=self.foot_sites_local, end_effectors=tuple(self.end_effectors),
+            default_joint_pos=self.default_joint_pos, action_scale=self.action_scale,
+            joint_limits=self.joint_limits, soft_limits=self.soft_limits,
+            weight_n=self.weight_n, step_dt=self.step_dt,
+            max_episode_steps=self.max_episode_steps, terms=tuple(self.terms),
+            groups=self.groups, shares=self.shares,
+            future_steps=torch.tensor(cfg.command.future_steps),
+            delayed=self.action_queue.shape[0] > 1, randomized=self.randomizer.enabled)
+        wrap = compiled if cfg.compile else (lambda fn: fn)
+        self._joint_targets = wrap(kernels.joint_targets)
+        self._evaluate = wrap(kernels.evaluate)
+        self._observe_kernel = wrap(kernels.observe)
+        self._restart = wrap(kernels.restart)
         self.reset()
 
     # -- set-up helpers ------------------------------------------------------------------
@@ -161,188 +174,102 @@ class TrackingEnv:
 
     # -- episode control -----------------------------------------------------------------
     def reset(self) -> dict[str, torch.Tensor]:
-        self._reset_envs(torch.arange(self.num_envs))
-        return self._observe()
+        return self._observe(self._reset_envs(torch.arange(self.num_envs)))
 
-    def _reset_envs(self, ids: torch.Tensor) -> None:
+    def _reset_envs(self, ids: torch.Tensor) -> torch.Tensor:
         """Reference state initialisation: a motion by sampling probability, a start frame
-        uniformly over the clip."""
-        n = len(ids)
-        if n == 0:
-            return
-        motion = torch.multinomial(self.sampling_probs, n, replacement=True,
+        uniformly over the clip. Draws for every row, keeps the ``ids`` ones (fixed shapes
+        for the compiled maths); returns the mask of reset environments."""
+        motion = torch.multinomial(self.sampling_probs, self.num_envs, replacement=True,
                                    generator=self.generator)
         length = self.bank.lengths[motion]
-        frame = (torch.rand(n, generator=self.generator) * (length - 1).float()).long()
-        self._start(ids, motion, frame)
+        frame = (torch.rand(self.num_envs, generator=self.generator)
+                 * (length - 1).float()).long()
+        return self._start(ids, motion, frame)
 
     def reset_to(self, ids: torch.Tensor, motion: torch.Tensor, frame: torch.Tensor
                  ) -> dict[str, torch.Tensor]:
         """Start the given environments on (motion, frame), e.g. frame 0 for evaluation;
         returns the observations of all environments."""
-        self._start(ids, motion, frame)
-        return self._observe()
+        full_motion, full_frame = self.motion.clone(), self.frame.clone()
+        full_motion[ids], full_frame[ids] = motion, frame
+        return self._observe(self._start(ids, full_motion, full_frame))
 
-    def _start(self, ids: torch.Tensor, motion: torch.Tensor, frame: torch.Tensor) -> None:
-        n = len(ids)
-        cmd = self.cfg.command
-        self.motion[ids], self.frame[ids], self.episode_step[ids] = motion, frame, 0
-        i = self.bank.flat_index(motion, frame)
-        root_pos = self.bank.root_pos_w[i].clone()
-        root_pos[:, :2] += cmd.init_root_noise * (2 * torch.rand(n, 2, generator=self.generator)
-                                                  - 1)
-        root_quat = self.bank.root_quat_w[i]
-        joints = self.bank.joint_pos[i] + cmd.init_joint_noise * (
-            2 * torch.rand(n, self.num_actions, generator=self.generator) - 1)
-        joints = torch.minimum(torch.maximum(joints, self.joint_limits[:, 0]),
-                               self.joint_limits[:, 1])
-        qpos = torch.cat([root_pos, root_quat, joints], dim=1).double().numpy()
-        ang_local = rotate_inverse(quat_to_matrix(root_quat), self.bank.root_ang_vel_w[i])
-        qvel = torch.cat([self.bank.root_lin_vel_w[i], ang_local, self.bank.joint_vel[i]],
-                         dim=1).double().numpy()
+    def _start(self, ids: torch.Tensor, motion: torch.Tensor, frame: torch.Tensor
+               ) -> torch.Tensor:
+        """Put the ``ids`` environments on rows ``ids`` of (motion, frame) (N,)."""
+        fresh = torch.zeros(self.num_envs, dtype=torch.bool)
+        fresh[ids] = True
+        noise = 2 * torch.rand(self.num_envs, 2 + self.num_actions,
+                               generator=self.generator) - 1
+        (qpos, qvel, self.motion, self.frame, self.actions, self.last_actions,
+         self.action_queue, self.error_sum, self.error_max) = self._restart(
+            self.spec, fresh, motion, frame, noise, self.motion, self.frame, self.actions,
+            self.last_actions, self.action_queue, self.error_sum, self.error_max)
+        self.episode_step.masked_fill_(fresh, 0)  # in place: rsl-rl holds this buffer
         env_ids = ids.numpy()
         if self.randomizer.enabled:
             self.backend.set_model_params(env_ids, self.randomizer.sample(env_ids))
-        self.backend.reset(env_ids, qpos, qvel)
-        self.actions[ids] = 0.0
-        self.last_actions[ids] = 0.0
-        self.action_queue[:, ids] = 0.0
-        self.error_sum[ids] = 0.0
-        self.error_max[ids] = 0.0
-        self.history[ids] = 0.0
-        self._history_primed[ids] = False
+        self.backend.reset(env_ids, qpos.numpy()[env_ids], qvel.numpy()[env_ids])
+        return fresh
 
     def context(self) -> StepContext:
-        state = self.backend.state
-        ref = self.bank.frame(self.motion, self.frame)
-        b = self.body_index
-        body_pos, body_rot = state.body_pos_w[:, b], state.body_rot_w[:, b]
-        ref_pos, ref_rot = relative_reference(ref, self.anchor, body_pos[:, self.anchor],
-                                              body_rot[:, self.anchor])
-        foot_rot = state.body_rot_w[:, self.feet]
-        foot_pos = state.body_pos_w[:, self.feet] + rotate(foot_rot, self.foot_sites_local)
-        return StepContext(
-            state=state, ref=ref, body_pos=body_pos, body_rot=body_rot,
-            body_lin_vel=state.body_lin_vel_w[:, b], body_ang_vel=state.body_ang_vel_w[:, b],
-            ref_body_pos_rel=ref_pos, ref_body_rot_rel=ref_rot, anchor=self.anchor,
-            feet=self.feet, foot_pos=foot_pos, foot_vel=state.body_lin_vel_w[:, self.feet],
-            foot_rot=foot_rot,
-            foot_contact=state.contact_force[:, self.feet] > self.cfg.observations.
-            contact_threshold_n,
-            actions=self.actions, last_actions=self.last_actions,
-            is_synthetic=self.bank.is_synthetic[self.motion],
-            body_deviation=(body_pos - ref.body_pos_w).norm(dim=-1).mean(-1),
-        )
+        return kernels.context(self.spec, self.backend.raw, self.motion, self.frame,
+                               self.actions, self.last_actions)
 
     def action_base(self) -> torch.Tensor:
-        """What a zero action commands: the default pose, or the reference's joints at the
-        frame this step moves to (plus, for "feedforward", the offset that supplies that
-        frame's inverse-dynamics torques)."""
-        mode = self.cfg.command.action_offset
-        if mode == "default":
-            return self.default_joint_pos.expand(self.num_envs, -1)
-        i = self.bank.flat_index(self.motion, self.frame + 1)
-        if mode == "feedforward":
-            return self.bank.joint_pos[i] + self.bank.feedforward[i]
-        return self.bank.joint_pos[i]
+        return kernels.action_base(self.spec, self.motion, self.frame)
 
     # -- the step ------------------------------------------------------------------------
     def step(self, actions: torch.Tensor):
         """Advance one policy period; returns (observations, rewards, dones, info)."""
-        self.backend.set_targets(self._joint_targets(actions.detach()))
+        targets, clipped, self.action_queue = self._joint_targets(
+            self.spec, actions.detach(), self.action_queue, self.randomizer.delay,
+            self.randomizer.joint_offset, self.motion, self.frame)
+        self.last_actions, self.actions = self.actions, clipped
+        self.backend.set_targets(targets)
         if self.randomizer.enabled:
             due, delta = self.randomizer.pushes(self.episode_step.numpy() * self.step_dt)
             if len(due):
                 self.backend.add_root_velocity(due, delta)
         self.backend.step()
-        self.frame += 1
-        self.episode_step += 1
+        self.frame = self.frame + 1
+        self.episode_step += 1  # in place: rsl-rl holds this buffer
 
-        ctx, rules, terminated, time_out, rewards = self._evaluate()
-        self.info.terminations = rules
-        self.info.time_outs = time_out & ~terminated
-        self.info.context = ctx
-        self.error_sum += ctx.body_deviation
-        self.error_max = torch.maximum(self.error_max, ctx.body_deviation)
-        dones = terminated | time_out
-        done_ids = torch.nonzero(dones).flatten()
-        for env in done_ids.tolist():
-            steps = int(self.episode_step[env])
+        out = self._evaluate(
+            self.spec, self.backend.raw, self.motion, self.frame, self.episode_step,
+            self.actions, self.last_actions, self.sigma, self.termination_scale,
+            self.error_sum, self.error_max, self.history, self.randomizer.observed(),
+            self.keep_context)
+        self.error_sum, self.error_max, self.history = out.error_sum, out.error_max, out.history
+        info = self.info
+        info.terms, info.errors, info.terminations = out.terms, out.errors, out.rules
+        info.time_outs = out.time_out & ~out.terminated
+        info.context = out.context
+        done_ids = torch.nonzero(out.dones).flatten()
+        if len(done_ids) == 0:
+            return out.observations, out.rewards, out.dones, info
+        finished = torch.stack([self.motion[done_ids].float(),
+                                out.terminated[done_ids].float(),
+                                self.error_sum[done_ids], self.error_max[done_ids],
+                                self.episode_step[done_ids].float()], 1).tolist()
+        for motion, failed, error_sum, error_max, steps in finished:
             self.episode_records.append(EpisodeRecord(
-                int(self.motion[env]), bool(terminated[env]),
-                float(self.error_sum[env]) / max(steps, 1), float(self.error_max[env]), steps))
-        if len(done_ids):
-            self._reset_envs(done_ids)
-            return self._observe(), rewards, dones, self.info
-        return self._observations(ctx), rewards, dones, self.info
+                int(motion), bool(failed), error_sum / max(steps, 1), error_max, int(steps)))
+        return self._observe(self._reset_envs(done_ids)), out.rewards, out.dones, info
 
-    def _joint_targets(self, actions: torch.Tensor) -> torch.Tensor:
-        """Actions → PD targets, through the per-env action delay and calibration offset."""
-        actions = actions.float().clamp(-ACTION_CLIP, ACTION_CLIP)
-        self.last_actions = self.actions
-        self.actions = actions
-        self.action_queue = torch.cat([actions[None], self.action_queue[:-1]])
-        applied = self.action_queue[self.randomizer.delay, torch.arange(self.num_envs)] \
-            if self.action_queue.shape[0] > 1 else actions
-        offset = self.randomizer.joint_offset if self.randomizer.enabled else 0.0
-        return self.action_base() + offset + self.action_scale * applied
-
-    def _observe(self) -> dict[str, torch.Tensor]:
-        """Observations of the current state (after resets moved some environments)."""
-        return self._observations(self.context())
-
-    def _evaluate(self):
-        """Context, terminations, timeouts and rewards after the physics: fixed-shape torch
-        maths over all environments, the part `torch.compile` fuses."""
-        ctx = self.context()
-        rules = terminations(ctx, self.cfg.terminations, self.end_effectors,
-                             self.termination_scale)
-        terminated = torch.stack(list(rules.values())).any(0)
-        time_out = (self.frame >= self.bank.lengths[self.motion] - 1) | (
-            self.episode_step >= self.max_episode_steps)
-        return ctx, rules, terminated, time_out, self.reward(ctx, terminated)
+    def _observe(self, fresh: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Observations of the current state after the ``fresh`` environments were reset."""
+        observed, self.history = self._observe_kernel(
+            self.spec, self.backend.raw, self.motion, self.frame, self.actions,
+            self.last_actions, self.history, fresh, self.randomizer.observed())
+        return observed
 
     def reward(self, ctx: StepContext, terminated: torch.Tensor) -> torch.Tensor:
-        scope = self.cfg.balance_scope
-        prior_mask = ctx.is_synthetic.float() if scope == "synthetic" else torch.ones(
-            self.num_envs)
-        extra = {"soft_limits": self.soft_limits, "terminated": terminated,
-                 "contact_threshold": self.cfg.observations.contact_threshold_n}
-        total = torch.zeros(self.num_envs)
-        self.info.terms, self.info.errors = {}, {}
-        for term in self.terms:
-            if term.sigma is not None:
-                err = TRACKING[term.name](ctx, self.groups)
-                value = (self.shares[term.name]
-                         * torch.exp(-err / self.sigma[term.name][self.motion])).sum(-1)
-                self.info.errors[term.name] = err
-            else:
-                value = PENALTIES[term.name](ctx, extra)
-            if term.prior:
-                value = value * prior_mask
-            weighted = term.weight * self.step_dt * value
-            self.info.terms[term.name] = weighted
-            total += weighted
+        """The weighted reward of a context (its terms and errors land in ``info``)."""
+        total, self.info.terms, self.info.errors = kernels.rewards(
+            self.spec, ctx, terminated, self.sigma, self.motion)
         return total
-
-    def _observations(self, ctx: StepContext) -> dict[str, torch.Tensor]:
-        prop = obs.proprioception(ctx, self.default_joint_pos)
-        rolled = torch.cat([self.history[:, 1:], prop[:, None]], dim=1)
-        # A fresh episode's history is its first observation repeated.
-        self.history = torch.where(self._history_primed[:, None, None], rolled,
-                                   prop[:, None].expand_as(rolled))
-        self._history_primed = torch.ones_like(self._history_primed)
-        steps = torch.tensor(self.cfg.command.future_steps)
-        future_frame = self.frame[:, None] + steps
-        motion = self.motion[:, None].expand_as(future_frame)
-        i = self.bank.flat_index(motion, future_frame)
-        teacher = obs.teacher(
-            ctx, self.default_joint_pos, self.bank.joint_pos[i],
-            self.bank.body_pos_w[i, self.anchor], self.bank.body_rot_w[i, self.anchor],
-            self.randomizer.observed(), self.weight_n)
-        student = torch.cat([self.history.reshape(self.num_envs, -1),
-                             obs.reference_relative(ctx)], dim=-1)
-        return {"teacher": teacher, "student": student}
 
     def close(self) -> None:
         close = getattr(self.backend, "close", None)

@@ -110,7 +110,12 @@ class MotionBank:
                "body_ang_vel_w", "com_w", "contacts", "foot_pos_w", "foot_rot_w")
 
     def frame(self, motion: torch.Tensor, frame: torch.Tensor) -> ReferenceFrame:
-        rows = self._packed[self.flat_index(motion, frame)]
+        i = self.flat_index(motion, frame)
+        if torch.compiler.is_compiling():
+            # Compiled, gathers fuse; walking the packed layout would put a guard on every
+            # entry of it, checked on every call.
+            return ReferenceFrame(**{name: getattr(self, name)[i] for name in self._FIELDS})
+        rows = self._packed[i]
         n = rows.shape[0]
         values = {name: rows[:, start:start + width].view(n, *shape)
                   for name, start, width, shape in self._layout}

@@ -12,7 +12,7 @@ from __future__ import annotations
 import torch
 
 from ams.task.context import StepContext, in_frame
-from ams.task.rotations import matrix_6d, rotate_inverse
+from ams.task.rotations import matrix_6d, rotate_inverse, transposed_compose
 
 
 def proprioception(ctx: StepContext, default_joint_pos: torch.Tensor) -> torch.Tensor:
@@ -30,7 +30,7 @@ def proprioception(ctx: StepContext, default_joint_pos: torch.Tensor) -> torch.T
 def reference_relative(ctx: StepContext) -> torch.Tensor:
     """The reference as a real robot can use it: joints, the reference anchor's orientation
     relative to the robot's anchor, the reference root's velocities in its own frame."""
-    rel = ctx.anchor_rot.transpose(-1, -2) @ ctx.ref_anchor_rot
+    rel = transposed_compose(ctx.anchor_rot, ctx.ref_anchor_rot)
     ref_root = ctx.ref.body_rot_w[:, 0]
     return torch.cat([
         ctx.ref.joint_pos,

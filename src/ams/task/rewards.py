@@ -43,7 +43,7 @@ SUPPORT_HALF_SIZE = (0.10, 0.035)
 def _grouped(per_body: torch.Tensor, groups: torch.Tensor) -> torch.Tensor:
     """(N, Bt) per-body errors → (N, G) group means; ``groups`` (G, Bt) holds each group's
     averaging weights (its 0/1 mask divided by its size)."""
-    return per_body @ groups.T
+    return (per_body.unsqueeze(-2) * groups).sum(-1)  # elementwise: fuses when compiled
 
 
 def support_distance(com_xy: torch.Tensor, foot_pos: torch.Tensor, foot_rot: torch.Tensor,

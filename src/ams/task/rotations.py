@@ -16,6 +16,22 @@ def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
     ], dim=-1).reshape(*q.shape[:-1], 3, 3)
 
 
+def compose(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """a·b for broadcast stacks of 3×3 matrices. Elementwise, not bmm: inductor fuses it
+    into the surrounding loop, where a matmul is a separate library call per step."""
+    return (a.unsqueeze(-1) * b.unsqueeze(-3)).sum(-2)
+
+
+def compose_transposed(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """a·bᵀ, elementwise like ``compose``."""
+    return (a.unsqueeze(-2) * b.unsqueeze(-3)).sum(-1)
+
+
+def transposed_compose(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """aᵀ·b, elementwise like ``compose``."""
+    return (a.unsqueeze(-1) * b.unsqueeze(-2)).sum(-3)
+
+
 def rotate(rot: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """R·v, broadcasting rotations (…, 3, 3) over vectors (…, 3). Elementwise, not bmm:
     for 3×3 blocks a multiply and a sum are several times cheaper than a batched matmul."""
@@ -38,7 +54,7 @@ def yaw_matrix(rot: torch.Tensor) -> torch.Tensor:
 
 def angle_between(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Angle in [0, π] of the rotation taking ``b`` to ``a`` (atan2: exact near zero)."""
-    e = a @ b.transpose(-1, -2)
+    e = compose_transposed(a, b)
     axis = torch.stack([e[..., 2, 1] - e[..., 1, 2], e[..., 0, 2] - e[..., 2, 0],
                         e[..., 1, 0] - e[..., 0, 1]], dim=-1)
     trace = e[..., 0, 0] + e[..., 1, 1] + e[..., 2, 2]

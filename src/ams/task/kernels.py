@@ -1,0 +1,235 @@
+"""The tracking task's per-step maths as pure functions of tensors and one constant spec.
+
+Every call of a `torch.compile`d function first checks guards on everything it reads; a
+method reading `self.cfg.…`, `self.bank.…` and `self.info` paid ~0.2 ms of guard checks
+per call at laptop sizes, as much as the fused maths itself. These kernels read only their
+tensor arguments and the frozen :class:`StepSpec`, so guards stay few, and the eager and
+compiled paths run the very same code.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+from ams.sim.backend import SimState
+from ams.task import observations as obs
+from ams.task.config import RewardTerm, TaskConfig
+from ams.task.context import StepContext, relative_reference
+from ams.task.motions import MotionBank
+from ams.task.rewards import PENALTIES, TRACKING
+from ams.task.rotations import quat_to_matrix, rotate, rotate_inverse
+from ams.task.terminations import terminations
+
+ACTION_CLIP = 10.0
+
+
+@dataclass(frozen=True, eq=False)
+class StepSpec:
+    """What a step's maths needs besides the changing tensors; built once per env."""
+
+    cfg: TaskConfig
+    bank: MotionBank
+    state_from: Callable[[tuple[torch.Tensor, ...]], SimState]  # the backend's buffer view
+    body_index: torch.Tensor  # tracked bodies among all bodies
+    anchor: int
+    feet: tuple[int, ...]
+    foot_sites_local: torch.Tensor
+    end_effectors: tuple[int, ...]
+    default_joint_pos: torch.Tensor
+    action_scale: torch.Tensor
+    joint_limits: torch.Tensor
+    soft_limits: torch.Tensor
+    weight_n: float
+    step_dt: float
+    max_episode_steps: int
+    terms: tuple[RewardTerm, ...]
+    groups: dict[str, torch.Tensor]  # group averaging weights (G, Bt)
+    shares: dict[str, torch.Tensor]  # each tracking term's per-group share of its reward
+    future_steps: torch.Tensor
+    delayed: bool  # an action queue longer than one step
+    randomized: bool
+
+
+@dataclass
+class Evaluation:
+    """Everything one step produces after the physics, before any reset."""
+
+    context: StepContext | None  # only when asked for: returning it costs ~40 tensors a step
+    rewards: torch.Tensor
+    terms: dict[str, torch.Tensor]
+    errors: dict[str, torch.Tensor]
+    rules: dict[str, torch.Tensor]
+    terminated: torch.Tensor
+    time_out: torch.Tensor
+    dones: torch.Tensor
+    error_sum: torch.Tensor
+    error_max: torch.Tensor
+    observations: dict[str, torch.Tensor]
+    history: torch.Tensor
+
+
+def context(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor,
+            frame: torch.Tensor, actions: torch.Tensor, last_actions: torch.Tensor
+            ) -> StepContext:
+    state = spec.state_from(raw)
+    ref = spec.bank.frame(motion, frame)
+    b = spec.body_index
+    feet = list(spec.feet)
+    body_pos, body_rot = state.body_pos_w[:, b], state.body_rot_w[:, b]
+    ref_pos, ref_rot = relative_reference(ref, spec.anchor, body_pos[:, spec.anchor],
+                                          body_rot[:, spec.anchor])
+    foot_rot = state.body_rot_w[:, feet]
+    foot_pos = state.body_pos_w[:, feet] + rotate(foot_rot, spec.foot_sites_local)
+    return StepContext(
+        state=state, ref=ref, body_pos=body_pos, body_rot=body_rot,
+        body_lin_vel=state.body_lin_vel_w[:, b], body_ang_vel=state.body_ang_vel_w[:, b],
+        ref_body_pos_rel=ref_pos, ref_body_rot_rel=ref_rot, anchor=spec.anchor,
+        feet=feet, foot_pos=foot_pos, foot_vel=state.body_lin_vel_w[:, feet],
+        foot_rot=foot_rot,
+        foot_contact=state.contact_force[:, feet] > spec.cfg.observations.contact_threshold_n,
+        actions=actions, last_actions=last_actions,
+        is_synthetic=spec.bank.is_synthetic[motion],
+        body_deviation=(body_pos - ref.body_pos_w).norm(dim=-1).mean(-1),
+    )
+
+
+def action_base(spec: StepSpec, motion: torch.Tensor, frame: torch.Tensor) -> torch.Tensor:
+    """What a zero action commands: the default pose, or the reference's joints at the
+    frame this step moves to (plus, for "feedforward", the offset that supplies that
+    frame's inverse-dynamics torques)."""
+    mode = spec.cfg.command.action_offset
+    if mode == "default":
+        return spec.default_joint_pos.expand(motion.shape[0], -1)
+    i = spec.bank.flat_index(motion, frame + 1)
+    if mode == "feedforward":
+        return spec.bank.joint_pos[i] + spec.bank.feedforward[i]
+    return spec.bank.joint_pos[i]
+
+
+def joint_targets(spec: StepSpec, actions: torch.Tensor, queue: torch.Tensor,
+                  delay: torch.Tensor, joint_offset: torch.Tensor, motion: torch.Tensor,
+                  frame: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Actions → PD targets through the per-env action delay and calibration offset;
+    returns (targets, the clipped actions, the new action queue)."""
+    actions = actions.float().clamp(-ACTION_CLIP, ACTION_CLIP)
+    queue = torch.cat([actions[None], queue[:-1]])
+    applied = queue[delay, torch.arange(actions.shape[0])] if spec.delayed else actions
+    base = action_base(spec, motion, frame)
+    if spec.randomized:
+        base = base + joint_offset
+    return base + spec.action_scale * applied, actions, queue
+
+
+def rewards(spec: StepSpec, ctx: StepContext, terminated: torch.Tensor,
+            sigma: dict[str, torch.Tensor], motion: torch.Tensor
+            ) -> tuple[torch.Tensor, dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """The preset's weighted terms, their sum and each tracking term's (N, G) errors."""
+    n = motion.shape[0]
+    prior_mask = ctx.is_synthetic.float() if spec.cfg.balance_scope == "synthetic" \
+        else torch.ones(n)
+    extra = {"soft_limits": spec.soft_limits, "terminated": terminated,
+             "contact_threshold": spec.cfg.observations.contact_threshold_n}
+    total = torch.zeros(n)
+    terms, errors = {}, {}
+    for term in spec.terms:
+        if term.sigma is not None:
+            err = TRACKING[term.name](ctx, spec.groups)
+            value = (spec.shares[term.name] * torch.exp(-err / sigma[term.name][motion])).sum(-1)
+            errors[term.name] = err
+        else:
+            value = PENALTIES[term.name](ctx, extra)
+        if term.prior:
+            value = value * prior_mask
+        weighted = term.weight * spec.step_dt * value
+        terms[term.name] = weighted
+        total = total + weighted
+    return total, terms, errors
+
+
+def observations(spec: StepSpec, ctx: StepContext, motion: torch.Tensor, frame: torch.Tensor,
+                 history: torch.Tensor, fresh: torch.Tensor, randomization: torch.Tensor
+                 ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    """Teacher and student observations and the new history: rolled by one step, or, where
+    ``fresh`` (a new episode), the first proprioception repeated."""
+    prop = obs.proprioception(ctx, spec.default_joint_pos)
+    rolled = torch.cat([history[:, 1:], prop[:, None]], dim=1)
+    history = torch.where(fresh[:, None, None], prop[:, None].expand_as(rolled), rolled)
+    future_frame = frame[:, None] + spec.future_steps
+    i = spec.bank.flat_index(motion[:, None].expand_as(future_frame), future_frame)
+    teacher = obs.teacher(
+        ctx, spec.default_joint_pos, spec.bank.joint_pos[i],
+        spec.bank.body_pos_w[i, spec.anchor], spec.bank.body_rot_w[i, spec.anchor],
+        randomization, spec.weight_n)
+    student = torch.cat([history.reshape(history.shape[0], -1), obs.reference_relative(ctx)],
+                        dim=-1)
+    return {"teacher": teacher, "student": student}, history
+
+
+def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor,
+             frame: torch.Tensor, episode_step: torch.Tensor, actions: torch.Tensor,
+             last_actions: torch.Tensor, sigma: dict[str, torch.Tensor],
+             termination_scale: torch.Tensor, error_sum: torch.Tensor,
+             error_max: torch.Tensor, history: torch.Tensor, randomization: torch.Tensor,
+             keep_context: bool = False) -> Evaluation:
+    """Context, terminations, timeouts, rewards, episode error statistics and the
+    observations of every environment as it stands after the physics."""
+    ctx = context(spec, raw, motion, frame, actions, last_actions)
+    rules = terminations(ctx, spec.cfg.terminations, list(spec.end_effectors),
+                         termination_scale)
+    terminated = torch.stack(list(rules.values())).any(0)
+    time_out = (frame >= spec.bank.lengths[motion] - 1) | (episode_step >= spec.max_episode_steps)
+    total, terms, errors = rewards(spec, ctx, terminated, sigma, motion)
+    not_fresh = torch.zeros_like(terminated)
+    observed, history = observations(spec, ctx, motion, frame, history, not_fresh,
+                                     randomization)
+    return Evaluation(
+        context=ctx if keep_context else None, rewards=total, terms=terms, errors=errors,
+        rules=rules, terminated=terminated, time_out=time_out, dones=terminated | time_out,
+        error_sum=error_sum + ctx.body_deviation,
+        error_max=torch.maximum(error_max, ctx.body_deviation),
+        observations=observed, history=history)
+
+
+def observe(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor,
+            frame: torch.Tensor, actions: torch.Tensor, last_actions: torch.Tensor,
+            history: torch.Tensor, fresh: torch.Tensor, randomization: torch.Tensor
+            ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    """Observations after resets moved the ``fresh`` environments; the others' history is
+    kept as it is (their state did not change)."""
+    ctx = context(spec, raw, motion, frame, actions, last_actions)
+    observed, fresh_history = observations(spec, ctx, motion, frame, history, fresh,
+                                           randomization)
+    return observed, torch.where(fresh[:, None, None], fresh_history, history)
+
+
+def restart(spec: StepSpec, fresh: torch.Tensor, new_motion: torch.Tensor,
+            new_frame: torch.Tensor, noise: torch.Tensor, motion: torch.Tensor,
+            frame: torch.Tensor, actions: torch.Tensor, last_actions: torch.Tensor,
+            queue: torch.Tensor, error_sum: torch.Tensor, error_max: torch.Tensor
+            ) -> tuple[torch.Tensor, ...]:
+    """Reference state initialisation of the ``fresh`` environments: the reference's root
+    and joints at (new_motion, new_frame), with uniform noise in [-1, 1] scaled by the
+    config on root xy (noise columns 0-1) and joints (the rest), and their episode buffers
+    cleared. Returns (qpos, qvel) for every row (float64, MuJoCo's order; the caller passes
+    on the fresh rows) and the updated motion, frame, actions, last actions, action queue
+    and error statistics."""
+    cmd = spec.cfg.command
+    bank = spec.bank
+    i = bank.flat_index(new_motion, new_frame)
+    root_pos = bank.root_pos_w[i] + torch.nn.functional.pad(
+        cmd.init_root_noise * noise[:, :2], (0, 1))
+    root_quat = bank.root_quat_w[i]
+    joints = bank.joint_pos[i] + cmd.init_joint_noise * noise[:, 2:]
+    joints = torch.minimum(torch.maximum(joints, spec.joint_limits[:, 0]),
+                           spec.joint_limits[:, 1])
+    qpos = torch.cat([root_pos, root_quat, joints], dim=1).double()
+    ang_local = rotate_inverse(quat_to_matrix(root_quat), bank.root_ang_vel_w[i])
+    qvel = torch.cat([bank.root_lin_vel_w[i], ang_local, bank.joint_vel[i]], dim=1).double()
+    keep = (~fresh).float()
+    return (qpos, qvel, torch.where(fresh, new_motion, motion),
+            torch.where(fresh, new_frame, frame), actions * keep[:, None],
+            last_actions * keep[:, None], queue * keep[None, :, None], error_sum * keep,
+            error_max * keep)
