@@ -1,9 +1,10 @@
 """N MuJoCo environments stepped by the C engine on a thread pool (the GIL is released).
 
-State lives in preallocated float32 numpy buffers that torch tensors view without copying. After the
-physics substeps each worker computes contact forces (mj_rnePostConstraint) and refreshes
-kinematics and velocities at the new state, so observations never lag the physics; the
-copies into the buffers follow on the calling thread.
+State lives in preallocated float32 numpy buffers that torch tensors view without copying.
+Workers (the calling thread among them) make only MuJoCo calls: the physics substeps, then
+kinematics and velocities at the new state, so observations never lag the physics. The
+GIL-held copies into the buffers follow on the calling thread. Contact forces are those of
+the last constraint solve.
 """
 
 from __future__ import annotations
@@ -20,6 +21,11 @@ from ams.robot import Robot
 from ams.sim.backend import ModelParams, SimState
 
 DECIMATION = 4
+# Sensors whose evaluation makes MuJoCo compute cfrc_ext (mj_rnePostConstraint).
+CFRC_SENSORS = [int(t) for t in (
+    mujoco.mjtSensor.mjSENS_ACCELEROMETER, mujoco.mjtSensor.mjSENS_FORCE,
+    mujoco.mjtSensor.mjSENS_TORQUE, mujoco.mjtSensor.mjSENS_FRAMELINACC,
+    mujoco.mjtSensor.mjSENS_FRAMEANGACC)]
 
 
 class MujocoCpuBackend:
@@ -54,6 +60,9 @@ class MujocoCpuBackend:
         self.cvel = np.zeros((num_envs, nb, 6), dtype=np.float32)
         self.com = np.zeros((num_envs, 3), dtype=np.float32)
         self.cfrc = np.zeros((num_envs, nb, 6), dtype=np.float32)
+        # mj_sensorAcc runs mj_rnePostConstraint itself for these sensors (the G1's IMU has
+        # an accelerometer), so after mj_step or mj_forward cfrc_ext is already current.
+        self._sensors_compute_cfrc = bool(np.isin(model.sensor_type, CFRC_SENSORS).any())
         self._base_gain = model.actuator_gainprm[:, 0].copy()
         self._base_bias = model.actuator_biasprm[:, :3].copy()
         # MjData arrays are fixed views into each data's memory: take them once, not per copy.
@@ -78,11 +87,12 @@ class MujocoCpuBackend:
             self._refresh(env)
 
     # -- per-environment work ----------------------------------------------------------
-    @staticmethod
-    def _derive(model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        """Contact forces and kinematics at the state the substeps ended in (mj_step leaves
-        them at the state before its last integration). C calls only: run in the pool."""
-        mujoco.mj_rnePostConstraint(model, data)
+    def _derive(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Kinematics and velocities at the state the substeps ended in (mj_step leaves them
+        at the state before its last integration). Contact forces (cfrc_ext) stay those of
+        the last constraint solve; mj_step already computes them when a sensor needs them."""
+        if not self._sensors_compute_cfrc:
+            mujoco.mj_rnePostConstraint(model, data)
         mujoco.mj_kinematics(model, data)
         mujoco.mj_comPos(model, data)
         mujoco.mj_comVel(model, data)
@@ -99,10 +109,19 @@ class MujocoCpuBackend:
         self._derive(self.models[env], self.datas[env])
         self._copy_out((env,))
 
-    def _step_chunk(self, envs: np.ndarray) -> None:
+    def _physics_chunk(self, envs: np.ndarray) -> None:
+        """Only the substeps (the benchmark's baseline)."""
         for env in envs:
             model, data = self.models[env], self.datas[env]
-            data.ctrl[:] = self.ctrl[env]
+            for _ in range(self.decimation):
+                mujoco.mj_step(model, data)
+
+    def _derive_chunk(self, envs: np.ndarray) -> None:
+        """Substeps and kinematics: MuJoCo calls only, which release the GIL. Controls and
+        copies, which hold it, stay on the calling thread: in the workers they contended
+        for the GIL and cost several times their own time."""
+        for env in envs:
+            model, data = self.models[env], self.datas[env]
             for _ in range(self.decimation):
                 mujoco.mj_step(model, data)
             self._derive(model, data)
@@ -116,16 +135,14 @@ class MujocoCpuBackend:
 
     # -- the backend interface -----------------------------------------------------------
     def step(self) -> None:
-        self._run(self._step_chunk, self._chunks)
+        for env, data in enumerate(self.datas):
+            data.ctrl[:] = self.ctrl[env]
+        self._run(self._derive_chunk, self._chunks)
         self._copy_out(range(self.num_envs))
 
     def bare_physics_step(self) -> None:
         """Only ``mj_step`` × decimation on the same threads: the benchmark's baseline."""
-        def chunk(envs: np.ndarray) -> None:
-            for env in envs:
-                for _ in range(self.decimation):
-                    mujoco.mj_step(self.models[env], self.datas[env])
-        self._run(chunk, self._chunks)
+        self._run(self._physics_chunk, self._chunks)
 
     def set_targets(self, joint_targets: torch.Tensor) -> None:
         self.ctrl[:] = joint_targets.detach().cpu().numpy()
@@ -157,7 +174,8 @@ class MujocoCpuBackend:
             model, data = self.models[env], self.datas[env]
             mujoco.mj_setState(model, data, states[row], self._state_spec)
             mujoco.mj_forward(model, data)
-            mujoco.mj_rnePostConstraint(model, data)  # mj_forward leaves cfrc_ext stale
+            if not self._sensors_compute_cfrc:
+                mujoco.mj_rnePostConstraint(model, data)
         self._copy_out(env_ids)
 
     def add_root_velocity(self, env_ids: np.ndarray, delta: np.ndarray) -> None:

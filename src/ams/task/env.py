@@ -206,12 +206,17 @@ class TrackingEnv:
          self.action_queue, self.error_sum, self.error_max) = self._restart(
             self.spec, fresh, motion, frame, noise, self.motion, self.frame, self.actions,
             self.last_actions, self.action_queue, self.error_sum, self.error_max)
-        self.episode_step.masked_fill_(fresh, 0)  # in place: rsl-rl holds this buffer
-        env_ids = ids.numpy()
+        self.episode_step = torch.where(fresh, torch.zeros_like(self.episode_step),
+                                        self.episode_step)
+        self._reset_simulation(ids.numpy(), qpos, qvel)
+        return fresh
+
+    def _reset_simulation(self, env_ids: np.ndarray, qpos: torch.Tensor, qvel: torch.Tensor
+                          ) -> None:
+        """New episode parameters and the (N, ·) restart state's ``env_ids`` rows."""
         if self.randomizer.enabled:
             self.backend.set_model_params(env_ids, self.randomizer.sample(env_ids))
         self.backend.reset(env_ids, qpos.numpy()[env_ids], qvel.numpy()[env_ids])
-        return fresh
 
     def context(self) -> StepContext:
         return kernels.context(self.spec, self.backend.raw, self.motion, self.frame,
@@ -233,30 +238,29 @@ class TrackingEnv:
             if len(due):
                 self.backend.add_root_velocity(due, delta)
         self.backend.step()
-        self.frame = self.frame + 1
-        self.episode_step += 1  # in place: rsl-rl holds this buffer
-
+        proposal = torch.multinomial(self.sampling_probs, self.num_envs, replacement=True,
+                                     generator=self.generator)
+        draws = torch.rand(self.num_envs, 3 + self.num_actions, generator=self.generator)
         out = self._evaluate(
             self.spec, self.backend.raw, self.motion, self.frame, self.episode_step,
-            self.actions, self.last_actions, self.sigma, self.termination_scale,
-            self.error_sum, self.error_max, self.history, self.randomizer.observed(),
+            self.actions, self.last_actions, self.action_queue, self.sigma,
+            self.termination_scale, self.error_sum, self.error_max, proposal, draws,
             self.keep_context)
-        self.error_sum, self.error_max, self.history = out.error_sum, out.error_max, out.history
         info = self.info
         info.terms, info.errors, info.terminations = out.terms, out.errors, out.rules
         info.time_outs = out.time_out & ~out.terminated
         info.context = out.context
+        (qpos, qvel, self.motion, self.frame, self.actions, self.last_actions,
+         self.action_queue, self.error_sum, self.error_max) = out.restarted
+        self.episode_step = out.episode_step
         done_ids = torch.nonzero(out.dones).flatten()
-        if len(done_ids) == 0:
-            return out.observations, out.rewards, out.dones, info
-        finished = torch.stack([self.motion[done_ids].float(),
-                                out.terminated[done_ids].float(),
-                                self.error_sum[done_ids], self.error_max[done_ids],
-                                self.episode_step[done_ids].float()], 1).tolist()
-        for motion, failed, error_sum, error_max, steps in finished:
-            self.episode_records.append(EpisodeRecord(
-                int(motion), bool(failed), error_sum / max(steps, 1), error_max, int(steps)))
-        return self._observe(self._reset_envs(done_ids)), out.rewards, out.dones, info
+        if len(done_ids):
+            for motion, failed, error_sum, error_max, steps in out.finished[done_ids].tolist():
+                self.episode_records.append(EpisodeRecord(
+                    int(motion), bool(failed), error_sum / max(steps, 1), error_max,
+                    int(steps)))
+            self._reset_simulation(done_ids.numpy(), qpos, qvel)
+        return self._observe(out.dones), out.rewards, out.dones, info
 
     def _observe(self, fresh: torch.Tensor) -> dict[str, torch.Tensor]:
         """Observations of the current state after the ``fresh`` environments were reset."""

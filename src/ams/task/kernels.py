@@ -65,10 +65,9 @@ class Evaluation:
     terminated: torch.Tensor
     time_out: torch.Tensor
     dones: torch.Tensor
-    error_sum: torch.Tensor
-    error_max: torch.Tensor
-    observations: dict[str, torch.Tensor]
-    history: torch.Tensor
+    finished: torch.Tensor  # (N, 5) motion, failed, error sum, error max, steps (done rows)
+    restarted: tuple[torch.Tensor, ...]  # `restart` of the done rows
+    episode_step: torch.Tensor  # after the step, 0 where reset
 
 
 def context(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor,
@@ -170,39 +169,47 @@ def observations(spec: StepSpec, ctx: StepContext, motion: torch.Tensor, frame: 
 
 def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor,
              frame: torch.Tensor, episode_step: torch.Tensor, actions: torch.Tensor,
-             last_actions: torch.Tensor, sigma: dict[str, torch.Tensor],
+             last_actions: torch.Tensor, queue: torch.Tensor, sigma: dict[str, torch.Tensor],
              termination_scale: torch.Tensor, error_sum: torch.Tensor,
-             error_max: torch.Tensor, history: torch.Tensor, randomization: torch.Tensor,
+             error_max: torch.Tensor, proposal: torch.Tensor, draws: torch.Tensor,
              keep_context: bool = False) -> Evaluation:
-    """Context, terminations, timeouts, rewards, episode error statistics and the
-    observations of every environment as it stands after the physics."""
+    """One step after the physics, ``frame`` and ``episode_step`` being those it started
+    from: context, terminations, timeouts, rewards, the finished episodes' statistics, and
+    the restart of the finished environments (reference state initialisation on motion
+    ``proposal`` at a uniform frame, from ``draws`` (N, 3 + J) uniform in [0, 1)). Every row
+    is computed at fixed shapes; the caller resets the done rows in the simulator.
+    Observations come after that (`observe`): with ~1 s episodes most steps reset some
+    environment, and observing before the resets would be done twice."""
+    frame, episode_step = frame + 1, episode_step + 1
     ctx = context(spec, raw, motion, frame, actions, last_actions)
     rules = terminations(ctx, spec.cfg.terminations, list(spec.end_effectors),
                          termination_scale)
     terminated = torch.stack(list(rules.values())).any(0)
     time_out = (frame >= spec.bank.lengths[motion] - 1) | (episode_step >= spec.max_episode_steps)
+    dones = terminated | time_out
     total, terms, errors = rewards(spec, ctx, terminated, sigma, motion)
-    not_fresh = torch.zeros_like(terminated)
-    observed, history = observations(spec, ctx, motion, frame, history, not_fresh,
-                                     randomization)
+    error_sum = error_sum + ctx.body_deviation
+    error_max = torch.maximum(error_max, ctx.body_deviation)
+    finished = torch.stack([motion.float(), terminated.float(), error_sum, error_max,
+                            episode_step.float()], dim=1)
+    start = (draws[:, 0] * (spec.bank.lengths[proposal] - 1).float()).long()
+    restarted = restart(spec, dones, proposal, start, 2 * draws[:, 1:] - 1, motion, frame,
+                        actions, last_actions, queue, error_sum, error_max)
     return Evaluation(
         context=ctx if keep_context else None, rewards=total, terms=terms, errors=errors,
-        rules=rules, terminated=terminated, time_out=time_out, dones=terminated | time_out,
-        error_sum=error_sum + ctx.body_deviation,
-        error_max=torch.maximum(error_max, ctx.body_deviation),
-        observations=observed, history=history)
+        rules=rules, terminated=terminated, time_out=time_out, dones=dones,
+        finished=finished, restarted=restarted,
+        episode_step=torch.where(dones, torch.zeros_like(episode_step), episode_step))
 
 
 def observe(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor,
             frame: torch.Tensor, actions: torch.Tensor, last_actions: torch.Tensor,
             history: torch.Tensor, fresh: torch.Tensor, randomization: torch.Tensor
             ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
-    """Observations after resets moved the ``fresh`` environments; the others' history is
-    kept as it is (their state did not change)."""
+    """Observations of the current state and the new history (``fresh`` marks the
+    environments that have just been reset)."""
     ctx = context(spec, raw, motion, frame, actions, last_actions)
-    observed, fresh_history = observations(spec, ctx, motion, frame, history, fresh,
-                                           randomization)
-    return observed, torch.where(fresh[:, None, None], fresh_history, history)
+    return observations(spec, ctx, motion, frame, history, fresh, randomization)
 
 
 def restart(spec: StepSpec, fresh: torch.Tensor, new_motion: torch.Tensor,
