@@ -55,3 +55,35 @@ def test_threads_do_not_change_the_physics(g1_23):
         results.append(backend.qpos.copy())
         backend.close()
     np.testing.assert_array_equal(results[0], results[1])
+
+
+def test_reset_matches_a_fresh_mujoco_reset_and_contact_forces_are_current(g1_23):
+    """A reset (mj_setState, no mj_resetData) leaves what a fresh MjData would show, and
+    after a step the contact forces equal MuJoCo's own mj_rnePostConstraint."""
+    backend = MujocoCpuBackend(g1_23, 2, threads=2)
+    backend.set_targets(torch.tensor(np.tile(g1_23.default_joint_pos, (2, 1))))
+    for _ in range(5):  # leave warm starts, time and contacts behind
+        backend.step()
+    qpos, qvel = _moving_start(g1_23, 1)
+    backend.reset(np.array([1]), qpos, qvel)
+    model = g1_23.model
+    fresh = mujoco.MjData(model)
+    fresh.qpos[:], fresh.qvel[:] = qpos[0], qvel[0]
+    fresh.ctrl[:] = qpos[0][g1_23.qpos_adr]
+    mujoco.mj_forward(model, fresh)
+    mujoco.mj_rnePostConstraint(model, fresh)
+    data = backend.datas[1]
+    assert data.time == 0.0 and not data.qacc_warmstart.any()
+    np.testing.assert_allclose(backend.xpos[1], fresh.xpos[1:], atol=1e-5)
+    np.testing.assert_allclose(backend.cvel[1], fresh.cvel[1:], atol=1e-4)
+    np.testing.assert_allclose(backend.cfrc[1], fresh.cfrc_ext[1:], atol=1e-3)
+    np.testing.assert_allclose(backend.ctrl[1], fresh.ctrl)
+    twins = [mujoco.MjData(model) for _ in backend.datas]
+    for twin, data in zip(twins, backend.datas, strict=True):
+        mujoco.mj_copyData(twin, model, data)
+    backend.step()
+    for env, twin in enumerate(twins):
+        for _ in range(backend.decimation):
+            mujoco.mj_step(model, twin)
+        mujoco.mj_rnePostConstraint(model, twin)  # the last solve's forces, made explicit
+        np.testing.assert_allclose(backend.cfrc[env], twin.cfrc_ext[1:], atol=1e-3)
