@@ -71,6 +71,7 @@ class Trainer:
         self.iteration = 0
         self.outcomes = MotionOutcomes(self.env.num_motions)
         self.errors = ErrorTable({k: tuple(v.shape) for k, v in self.env.sigma.items()})
+        self.error_widths = [v.shape[1] for v in self.env.sigma.values()]
         self.sigma_defaults = {t.name: float(t.sigma) for t in self.env.terms
                                if t.sigma is not None}
         self.motion_names = self.env.bank.names
@@ -144,19 +145,24 @@ class Trainer:
         if curriculum:
             self.env.termination_scale.fill_(curriculum.scale(self.iteration))
         obs = self.venv.get_observations()
-        term_sums: dict[str, float] = {}
         steps = self.cfg.ppo.num_steps_per_env
+        motions, errors, term_means = [], [], []
         self.alg.train_mode()
         with torch.no_grad():
             for _ in range(steps):
                 actions = self.alg.act(obs)
-                motion = self.env.motion.clone()
+                motions.append(self.env.motion)  # replaced, not changed in place, by a step
                 obs, rewards, dones, extras = self.venv.step(actions)
                 self.alg.process_env_step(obs, rewards, dones, extras)
-                self.errors.add(motion, self.env.info.errors)
-                for name, value in self.env.info.terms.items():
-                    term_sums[name] = term_sums.get(name, 0.0) + float(value.mean())
+                errors.append(self.env.info.errors_packed)
+                term_means.append(self.env.info.term_means)
             self.alg.compute_returns(obs)
+        # Once per rollout, not per step: at laptop sizes each small op costs ~10-50 µs.
+        self.errors.add(torch.cat(motions), dict(zip(
+            self.env.info.errors, torch.cat(errors).split(self.error_widths, dim=1),
+            strict=True)))
+        term_sums = dict(zip(self.env.info.terms,
+                             torch.stack(term_means).sum(0).tolist(), strict=True))
         collect = time.perf_counter() - start
         losses = self.alg.update()
         finished = list(self.env.episode_records)

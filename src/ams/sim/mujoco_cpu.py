@@ -68,6 +68,7 @@ class MujocoCpuBackend:
         # MjData arrays are fixed views into each data's memory: take them once, not per copy.
         self._views = [(d.qpos, d.qvel, d.xpos[1:], d.xmat[1:], d.cvel[1:], d.subtree_com[1],
                         d.cfrc_ext[1:]) for d in self.datas]
+        self._ctrl_views = [d.ctrl for d in self.datas]
         self._buffers = (self.qpos, self.qvel, self.xpos, self.xmat, self.cvel, self.com,
                          self.cfrc)
         self.raw = tuple(torch.from_numpy(b) for b in self._buffers)
@@ -135,8 +136,8 @@ class MujocoCpuBackend:
 
     # -- the backend interface -----------------------------------------------------------
     def step(self) -> None:
-        for env, data in enumerate(self.datas):
-            data.ctrl[:] = self.ctrl[env]
+        for view, row in zip(self._ctrl_views, self.ctrl, strict=True):
+            view[:] = row
         self._run(self._derive_chunk, self._chunks)
         self._copy_out(range(self.num_envs))
 
@@ -145,7 +146,7 @@ class MujocoCpuBackend:
         self._run(self._physics_chunk, self._chunks)
 
     def set_targets(self, joint_targets: torch.Tensor) -> None:
-        self.ctrl[:] = joint_targets.detach().cpu().numpy()
+        self.ctrl[:] = joint_targets.numpy(force=True)
 
     @staticmethod
     def _integration_slices(model: mujoco.MjModel) -> dict[str, slice]:

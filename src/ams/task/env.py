@@ -62,6 +62,10 @@ class StepInfo:
     terminations: dict[str, torch.Tensor] = field(default_factory=dict)
     time_outs: torch.Tensor | None = None
     context: StepContext | None = None  # the step's state before any reset (for evaluation)
+    # The same terms and errors packed (Evaluation.term_means / errors_packed): a training
+    # loop that logs every step reads these, one tensor each, not a dict of small ones.
+    term_means: torch.Tensor | None = None
+    errors_packed: torch.Tensor | None = None
 
 
 class TrackingEnv:
@@ -248,8 +252,9 @@ class TrackingEnv:
             self.keep_context)
         info = self.info
         info.terms, info.errors, info.terminations = out.terms, out.errors, out.rules
-        info.time_outs = out.time_out & ~out.terminated
+        info.time_outs = out.time_out
         info.context = out.context
+        info.term_means, info.errors_packed = out.term_means, out.errors_packed
         (qpos, qvel, self.motion, self.frame, self.actions, self.last_actions,
          self.action_queue, self.error_sum, self.error_max) = out.restarted
         self.episode_step = out.episode_step

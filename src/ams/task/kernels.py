@@ -63,8 +63,10 @@ class Evaluation:
     errors: dict[str, torch.Tensor]
     rules: dict[str, torch.Tensor]
     terminated: torch.Tensor
-    time_out: torch.Tensor
+    time_out: torch.Tensor  # timed out without terminating (a truncation, for bootstrapping)
     dones: torch.Tensor
+    term_means: torch.Tensor  # (T,) each term's mean over environments, in `terms` order
+    errors_packed: torch.Tensor  # (N, ΣG) the `errors` side by side, for cheap logging
     finished: torch.Tensor  # (N, 5) motion, failed, error sum, error max, steps (done rows)
     restarted: tuple[torch.Tensor, ...]  # `restart` of the done rows
     episode_step: torch.Tensor  # after the step, 0 where reset
@@ -197,8 +199,11 @@ def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor
                         actions, last_actions, queue, error_sum, error_max)
     return Evaluation(
         context=ctx if keep_context else None, rewards=total, terms=terms, errors=errors,
-        rules=rules, terminated=terminated, time_out=time_out, dones=dones,
-        finished=finished, restarted=restarted,
+        rules=rules, terminated=terminated, time_out=time_out & ~terminated, dones=dones,
+        term_means=torch.stack([value.mean() for value in terms.values()]),
+        errors_packed=torch.cat([*errors.values(), total.new_zeros(total.shape[0], 0)], dim=1),
+        finished=finished,
+        restarted=restarted,
         episode_step=torch.where(dones, torch.zeros_like(episode_step), episode_step))
 
 
