@@ -58,5 +58,12 @@ class SimBackend(Protocol):
     def set_model_params(self, env_ids: np.ndarray, params: ModelParams) -> None:
         """Apply randomised physical parameters to the given environments."""
 
+    # The backend's state buffers as tensors, fixed objects updated in place by ``step`` and
+    # ``reset``; ``state_from`` turns them into a SimState with torch maths only, so that
+    # the task's compiled step can read the simulator without leaving the graph.
+    raw: tuple[torch.Tensor, ...]
+
+    def state_from(self, raw: tuple[torch.Tensor, ...]) -> SimState: ...
+
     @property
     def state(self) -> SimState: ...
