@@ -133,6 +133,30 @@ def test_a_pushed_over_robot_terminates(g1_23, stand):
     assert env.episode_records[-1].failed and env.episode_records[-1].motion == 0
 
 
+def test_a_finished_episode_restarts_with_a_fresh_history(g1_23, stand):
+    """The observation returned with done is the new episode's first one: a clip frame to
+    track from, step 0, and a student history of that first proprioception repeated."""
+    cfg = _preset()
+    env = TrackingEnv(cfg, g1_23, [stand], num_envs=2)
+    zeros = torch.zeros(2, dtype=torch.long)
+    env.reset_to(torch.arange(2), zeros, zeros)
+    env.backend.add_root_velocity(np.array([0]), np.array([[0.0, 4.0, 0.0, 6.0, 0.0, 0.0]]))
+    steps = 0
+    while steps < 40:
+        obs, _, dones, _ = env.step(torch.zeros(2, 23))
+        steps += 1
+        if dones[0]:
+            break
+    assert dones[0] and not dones[1]
+    assert env.episode_records[-1].frames == steps
+    assert int(env.episode_step[0]) == 0 and int(env.episode_step[1]) == steps
+    assert 0 <= int(env.frame[0]) < int(env.bank.lengths[0])
+    k, width = cfg.observations.history, 3 * 23 + 6
+    history = obs["student"][:, :k * width].reshape(2, k, width)
+    assert torch.equal(history[0], history[0, :1].expand(k, -1))  # one proprioception, k times
+    assert not torch.equal(history[1], history[1, :1].expand(k, -1))
+
+
 def test_termination_scale_widens_the_tracking_rules_but_not_the_fall(g1_23, stand):
     from ams.task.terminations import terminations
 
