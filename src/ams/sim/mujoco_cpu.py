@@ -79,11 +79,11 @@ class MujocoCpuBackend:
         self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION
         self._state_size = mujoco.mj_stateSize(model, self._state_spec)
         self._state_template = np.zeros(self._state_size)
+        self._state_slices = self._integration_slices(model)
         for env, data in enumerate(self.datas):
             mujoco.mj_resetDataKeyframe(self.models[env], data, model.key("default").id)
             if env == 0:
                 mujoco.mj_getState(model, data, self._state_template, self._state_spec)
-                self._state_slices = self._integration_slices(model)
             self.ctrl[env] = data.ctrl
             self._refresh(env)
 
@@ -110,12 +110,14 @@ class MujocoCpuBackend:
         self._derive(self.models[env], self.datas[env])
         self._copy_out((env,))
 
+    def _substeps(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        for _ in range(self.decimation):
+            mujoco.mj_step(model, data)
+
     def _physics_chunk(self, envs: np.ndarray) -> None:
         """Only the substeps (the benchmark's baseline)."""
         for env in envs:
-            model, data = self.models[env], self.datas[env]
-            for _ in range(self.decimation):
-                mujoco.mj_step(model, data)
+            self._substeps(self.models[env], self.datas[env])
 
     def _derive_chunk(self, envs: np.ndarray) -> None:
         """Substeps and kinematics: MuJoCo calls only, which release the GIL. Controls and
@@ -123,8 +125,7 @@ class MujocoCpuBackend:
         for the GIL and cost several times their own time."""
         for env in envs:
             model, data = self.models[env], self.datas[env]
-            for _ in range(self.decimation):
-                mujoco.mj_step(model, data)
+            self._substeps(model, data)
             self._derive(model, data)
 
     def _run(self, fn, envs_per_worker: list[np.ndarray]) -> None:

@@ -186,9 +186,8 @@ class TrackingEnv:
         for the compiled maths); returns the mask of reset environments."""
         motion = torch.multinomial(self.sampling_probs, self.num_envs, replacement=True,
                                    generator=self.generator)
-        length = self.bank.lengths[motion]
-        frame = (torch.rand(self.num_envs, generator=self.generator)
-                 * (length - 1).float()).long()
+        frame = self.bank.start_frame(motion, torch.rand(self.num_envs,
+                                                         generator=self.generator))
         return self._start(ids, motion, frame)
 
     def reset_to(self, ids: torch.Tensor, motion: torch.Tensor, frame: torch.Tensor
@@ -204,11 +203,10 @@ class TrackingEnv:
         """Put the ``ids`` environments on rows ``ids`` of (motion, frame) (N,)."""
         fresh = torch.zeros(self.num_envs, dtype=torch.bool)
         fresh[ids] = True
-        noise = 2 * torch.rand(self.num_envs, 2 + self.num_actions,
-                               generator=self.generator) - 1
+        uniform = torch.rand(self.num_envs, 2 + self.num_actions, generator=self.generator)
         (qpos, qvel, self.motion, self.frame, self.actions, self.last_actions,
          self.action_queue, self.error_sum, self.error_max) = self._restart(
-            self.spec, fresh, motion, frame, noise, self.motion, self.frame, self.actions,
+            self.spec, fresh, motion, frame, uniform, self.motion, self.frame, self.actions,
             self.last_actions, self.action_queue, self.error_sum, self.error_max)
         self.episode_step = torch.where(fresh, torch.zeros_like(self.episode_step),
                                         self.episode_step)

@@ -194,9 +194,9 @@ def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor
     error_max = torch.maximum(error_max, ctx.body_deviation)
     finished = torch.stack([motion.float(), terminated.float(), error_sum, error_max,
                             episode_step.float()], dim=1)
-    start = (draws[:, 0] * (spec.bank.lengths[proposal] - 1).float()).long()
-    restarted = restart(spec, dones, proposal, start, 2 * draws[:, 1:] - 1, motion, frame,
-                        actions, last_actions, queue, error_sum, error_max)
+    restarted = restart(spec, dones, proposal, spec.bank.start_frame(proposal, draws[:, 0]),
+                        draws[:, 1:], motion, frame, actions, last_actions, queue, error_sum,
+                        error_max)
     return Evaluation(
         context=ctx if keep_context else None, rewards=total, terms=terms, errors=errors,
         rules=rules, terminated=terminated, time_out=time_out & ~terminated, dones=dones,
@@ -218,18 +218,20 @@ def observe(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor,
 
 
 def restart(spec: StepSpec, fresh: torch.Tensor, new_motion: torch.Tensor,
-            new_frame: torch.Tensor, noise: torch.Tensor, motion: torch.Tensor,
+            new_frame: torch.Tensor, uniform: torch.Tensor, motion: torch.Tensor,
             frame: torch.Tensor, actions: torch.Tensor, last_actions: torch.Tensor,
             queue: torch.Tensor, error_sum: torch.Tensor, error_max: torch.Tensor
             ) -> tuple[torch.Tensor, ...]:
     """Reference state initialisation of the ``fresh`` environments: the reference's root
-    and joints at (new_motion, new_frame), with uniform noise in [-1, 1] scaled by the
-    config on root xy (noise columns 0-1) and joints (the rest), and their episode buffers
+    and joints at (new_motion, new_frame), with noise from ``uniform`` draws in [0, 1)
+    mapped to [-1, 1] and scaled by the config on root xy (columns 0-1) and joints (the
+    rest), and their episode buffers
     cleared. Returns (qpos, qvel) for every row (float64, MuJoCo's order; the caller passes
     on the fresh rows) and the updated motion, frame, actions, last actions, action queue
     and error statistics."""
     cmd = spec.cfg.command
     bank = spec.bank
+    noise = 2 * uniform - 1
     i = bank.flat_index(new_motion, new_frame)
     root_pos = bank.root_pos_w[i] + torch.nn.functional.pad(
         cmd.init_root_noise * noise[:, :2], (0, 1))

@@ -88,6 +88,10 @@ class MotionBank:
     def num_motions(self) -> int:
         return len(self.names)
 
+    def start_frame(self, motion: torch.Tensor, uniform: torch.Tensor) -> torch.Tensor:
+        """A start frame uniformly over each clip from ``uniform`` draws in [0, 1)."""
+        return (uniform * (self.lengths[motion] - 1).float()).long()
+
     def flat_index(self, motion: torch.Tensor, frame: torch.Tensor) -> torch.Tensor:
         last = self.lengths[motion] - 1
         return self.starts[motion] + torch.minimum(frame.clamp(min=0), last)
