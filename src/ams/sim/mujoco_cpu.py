@@ -111,8 +111,9 @@ class MujocoCpuBackend:
         self._copy_out((env,))
 
     def _substeps(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        for _ in range(self.decimation):
-            mujoco.mj_step(model, data)
+        # One call for all substeps: the controls hold over a policy period, and each
+        # Python→C call is a GIL release and re-acquire that the other workers wait on.
+        mujoco.mj_step(model, data, self.decimation)
 
     def _physics_chunk(self, envs: np.ndarray) -> None:
         """Only the substeps (the benchmark's baseline)."""
