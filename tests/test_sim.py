@@ -1,10 +1,14 @@
 """The CPU MuJoCo backend against MuJoCo's own functions."""
 
+import json
+
 import mujoco
 import numpy as np
 import torch
 
 from ams.sim import MujocoCpuBackend
+
+from .conftest import run_ams
 
 
 def _moving_start(robot, n):
@@ -87,3 +91,13 @@ def test_reset_matches_a_fresh_mujoco_reset_and_contact_forces_are_current(g1_23
             mujoco.mj_step(model, twin)
         mujoco.mj_rnePostConstraint(model, twin)  # the last solve's forces, made explicit
         np.testing.assert_allclose(backend.cfrc[env], twin.cfrc_ext[1:], atol=1e-3)
+
+
+def test_bench_sim_prints_one_json_object() -> None:
+    result = run_ams("bench", "sim", "--json", "--num-envs", "4", "--seconds", "0.3",
+                     "--no-compile")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["num_envs"] == 4 and data["rounds"] >= 3 and not data["compiled"]
+    assert data["task_env_steps_per_s"] > 0 and data["physics_env_steps_per_s"] > 0
+    assert data["ratio"] > 0 and data["warm_op_us"] > 0 and data["op_after_physics_us"] > 0

@@ -195,7 +195,10 @@ def bench_sim_command(
         return
     console.print(f"task {result['task_env_steps_per_s']:.0f} env-steps/s, physics "
                   f"{result['physics_env_steps_per_s']:.0f} env-steps/s, ratio "
-                  f"{result['ratio']:.2f} ({result['num_envs']} envs, {result['threads']} threads)")
+                  f"{result['ratio']:.2f} ({result['num_envs']} envs, "
+                  f"{result['threads']} threads); "
+                  f"a tiny torch op takes {result['warm_op_us']:.0f} µs back to back, "
+                  f"{result['op_after_physics_us']:.0f} µs right after the physics")
 
 
 def _run_training(trainer, label: str) -> None:

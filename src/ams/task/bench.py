@@ -32,13 +32,29 @@ def _copy_states(source: MujocoCpuBackend, target: MujocoCpuBackend) -> None:
         mujoco.mj_setState(model, dst, state, spec)
 
 
+def _op_cost_us(before, samples: int = 40) -> float:
+    """Median time of one tiny torch op right after ``before()``: on a machine whose caches
+    and TLB survive the physics, it costs the same as back to back; where they do not (this
+    VM), every op the task runs after the physics pays the same refill."""
+    x = torch.zeros(64, 23)
+    times = []
+    for _ in range(samples):
+        before()
+        tick = time.perf_counter()
+        x.add(1.0)
+        times.append(time.perf_counter() - tick)
+    return round(float(np.median(times)) * 1e6, 1)
+
+
 def bench_sim(robot_name: str = "g1_23dof", num_envs: int = 64, seconds: float = 10.0,
               threads: int | None = None, preset: str = "ams", steps_per_round: int = 25,
               compile_task: bool = True) -> dict:
     """Alternate rounds of ``steps_per_round`` bare physics steps and as many task steps,
     both from the same robot states, until ``seconds`` have passed. The ratio is the
     median over rounds of physics time / task time: a burst of load from a neighbour on a
-    shared machine spoils a round, not the result. The rates pool all rounds."""
+    shared machine spoils a round, not the result. The rates pool all rounds.
+    ``warm_op_us`` and ``op_after_physics_us`` probe the machine: a tiny torch op back to
+    back, and right after a physics step."""
     torch.set_num_threads(1)  # MuJoCo's threads own the cores; torch ops are tiny here
     robot = load_robot(robot_name)
     cfg = task_preset(preset, threads=threads, compile=compile_task)
@@ -67,6 +83,8 @@ def bench_sim(robot_name: str = "g1_23dof", num_envs: int = 64, seconds: float =
         for _ in range(steps_per_round):
             env.step(actions)
         task_times.append(time.perf_counter() - tick)
+    warm_op_us = _op_cost_us(lambda: None)
+    op_after_physics_us = _op_cost_us(physics.bare_physics_step)
     env.close()
     physics.close()
     steps = len(task_times) * steps_per_round * num_envs
@@ -80,5 +98,6 @@ def bench_sim(robot_name: str = "g1_23dof", num_envs: int = 64, seconds: float =
         "task_env_steps_per_s": round(task_rate, 1),
         "physics_env_steps_per_s": round(physics_rate, 1),
         "ratio": round(ratio, 3),
+        "warm_op_us": warm_op_us, "op_after_physics_us": op_after_physics_us,
         "goal_ratio": GOAL_RATIO, "goal_task_env_steps_per_s": GOAL_TASK_STEPS_PER_S,
     }
