@@ -9,6 +9,7 @@ warm-up.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
@@ -32,10 +33,10 @@ def _copy_states(source: MujocoCpuBackend, target: MujocoCpuBackend) -> None:
         mujoco.mj_setState(model, dst, state, spec)
 
 
-def _op_cost_us(before, samples: int = 40) -> float:
-    """Median time of one tiny torch op right after ``before()``: on a machine whose caches
-    and TLB survive the physics, it costs the same as back to back; where they do not (this
-    VM), every op the task runs after the physics pays the same refill."""
+def _op_cost_us(before: Callable[[], object], samples: int = 40) -> float:
+    """Median time of one tiny torch op right after ``before()``. Back to back it shows the
+    op's own cost; right after the physics, what the task's first ops pay on this machine
+    before its caches are warm again (on the 2-core Firecracker VM, ~50× the warm cost)."""
     x = torch.zeros(64, 23)
     times = []
     for _ in range(samples):
