@@ -224,9 +224,6 @@ class TrackingEnv:
         return kernels.context(self.spec, self.backend.raw, self.motion, self.frame,
                                self.actions, self.last_actions)
 
-    def action_base(self) -> torch.Tensor:
-        return kernels.action_base(self.spec, self.motion, self.frame)
-
     # -- the step ------------------------------------------------------------------------
     def step(self, actions: torch.Tensor):
         """Advance one policy period; returns (observations, rewards, dones, info)."""
