@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import pickle
 import re
 from pathlib import Path
 
@@ -13,6 +14,8 @@ from ams.atomic import atomic_write, write_text_atomic
 from ams.errors import AmsError
 
 CONFIG = "config.json"
+# What every checkpoint of ours holds (Trainer.state_dict); anything else is refused.
+CHECKPOINT_KEYS = ("algorithm", "iteration", "motion_names", "config")
 
 
 class RunDir:
@@ -59,11 +62,20 @@ class RunDir:
         return found[-1]
 
     def load_checkpoint(self, path: Path | None = None) -> dict:
+        """Tensors and plain containers only (``weights_only``): a crafted file cannot run
+        code, and one that is readable but not ours is one clear error."""
         path = path or self.latest_checkpoint()
         try:
-            return torch.load(path, map_location="cpu", weights_only=False)
+            state = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as exc:
-            raise AmsError(f"{path}: unreadable checkpoint ({type(exc).__name__})") from None
+            reason = str(exc).splitlines()[0] if isinstance(exc, pickle.UnpicklingError) \
+                else type(exc).__name__
+            raise AmsError(f"{path}: unreadable checkpoint ({reason[:160]})") from None
+        missing = [k for k in CHECKPOINT_KEYS if not isinstance(state, dict) or k not in state]
+        if missing or not isinstance(state.get("algorithm"), dict):
+            raise AmsError(f"{path}: not an AMS checkpoint (missing "
+                           f"{', '.join(missing) or 'the model weights'})")
+        return state
 
     def write_adaptive(self, names: list[str], probs: torch.Tensor,
                        sigma: dict[str, torch.Tensor]) -> None:
