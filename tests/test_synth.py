@@ -11,10 +11,13 @@ import scipy.linalg
 
 from ams.motion.library import Library
 from ams.motion.validate import check_clip
-from ams.robot.kinematics import forward_kinematics
+from ams.robot.dynamics import dynamic_report, foot_poses
+from ams.robot.g1 import FOOT_FRICTION
+from ams.robot.kinematics import forward_kinematics, qpos_batch
+from ams.robot.support import support_distance
 from ams.synth.config import SynthConfig, layout_config
 from ams.synth.generate import Generator, Outcome
-from ams.synth.references import build_references, rect_distance
+from ams.synth.references import build_references
 from ams.synth.sampling import clip_rng, sample_clip
 from ams.synth.solver import band_to_dense
 from ams.synth.validate import validate_segment
@@ -46,8 +49,8 @@ def _support(outcome: Outcome) -> int:
     return 0 if outcome.clip.support_foot == "left" else 1
 
 
-def test_com_inside_validation_rectangle_by_mujoco(generator: Generator,
-                                                   accepted: list[Outcome]) -> None:
+def test_com_inside_the_soles_by_mujoco(generator: Generator,
+                                       accepted: list[Outcome]) -> None:
     robot = generator.robot
     for outcome in accepted:
         clip = outcome.clip
@@ -55,18 +58,48 @@ def test_com_inside_validation_rectangle_by_mujoco(generator: Generator,
         kin = forward_kinematics(robot, clip.root_pos, clip.root_quat, clip.joint_pos)
         data_com = np.array([_mujoco_com(robot, clip, t) for t in (0, clip.frames // 2)])
         np.testing.assert_allclose(kin.com[[0, clip.frames // 2]], data_com, atol=1e-9)
+        qpos = qpos_batch(robot, clip.root_pos, clip.root_quat, clip.joint_pos)
+        feet_pos, feet_mat = foot_poses(robot, qpos)
+        d = support_distance(robot, kin.com[:, :2], feet_pos, feet_mat, clip.contacts)
+        assert (~clip.contacts).any() and clip.contacts.all(1).any()
+        assert d.max() <= CFG.epsilon + 1e-6, clip.name
+
+
+def test_com_is_over_the_support_sole_before_lift_off(generator: Generator,
+                                                      accepted: list[Outcome]) -> None:
+    """Weight shifts first, then the foot lifts: no CoM jump at lift-off."""
+    robot = generator.robot
+    for outcome in accepted:
+        clip = outcome.clip
+        assert clip is not None
         sup = _support(outcome)
-        ankles = clip.body_pos_w[0, [robot.body_index(b) for b in robot.foot_bodies], :2]
-        centres = ankles + np.array([CFG.rect_offset_x, 0.0])
-        half = np.array(CFG.rect_val)
-        single = ~clip.contacts[:, 1 - sup]
-        d_single = rect_distance(kin.com[single, :2], centres[sup], half)
-        hull_c = centres.mean(axis=0)
-        hull_half = half + 0.5 * np.abs(centres[0] - centres[1])
-        d_double = rect_distance(kin.com[~single, :2], hull_c, hull_half)
-        assert single.any() and (~single).any()
-        assert d_single.max() <= CFG.epsilon + 1e-6, clip.name
-        assert d_double.max() <= CFG.epsilon + 1e-6, clip.name
+        kin = forward_kinematics(robot, clip.root_pos, clip.root_quat, clip.joint_pos)
+        qpos = qpos_batch(robot, clip.root_pos, clip.root_quat, clip.joint_pos)
+        feet_pos, feet_mat = foot_poses(robot, qpos)
+        only_support = np.zeros_like(clip.contacts)
+        only_support[:, sup] = True
+        lift_off = CFG.shift_frames
+        before = slice(lift_off - 5, lift_off)
+        d = support_distance(robot, kin.com[before, :2], feet_pos[before], feet_mat[before],
+                             only_support[before])
+        assert d.max() <= CFG.epsilon, clip.name
+        step = np.linalg.norm(np.diff(kin.com[lift_off - 3:lift_off + 3, :2], axis=0), axis=1)
+        assert step.max() < 0.003, clip.name  # < 15 cm/s at 50 fps
+
+
+def test_generated_clips_pass_their_own_dynamic_check(generator: Generator,
+                                                      accepted: list[Outcome]) -> None:
+    robot = generator.robot
+    for outcome in accepted:
+        clip = outcome.clip
+        assert clip is not None
+        report = dynamic_report(robot, clip.root_pos, clip.root_quat, clip.joint_pos,
+                                clip.contacts, clip.fps)
+        assert np.nanmax(report.excursion_m) <= CFG.cop_tolerance_m, clip.name
+        assert not report.airborne.any()
+        assert np.nanmax(report.friction_ratio) <= FOOT_FRICTION
+        assert outcome.numbers["cop_excursion_m"] == pytest.approx(
+            np.nanmax(report.excursion_m), abs=1e-4)
 
 
 def _mujoco_com(robot, clip, t: int) -> np.ndarray:
@@ -164,11 +197,19 @@ def test_validation_rejects_floor_penetration(generator: Generator,
 
 
 def test_configurable_layout() -> None:
-    cfg = layout_config(fps=30.0, segment_s=1.0, hold_s=0.5, reverse=False)
+    cfg = layout_config(fps=30.0, segment_s=3.0, hold_s=0.5, reverse=False)
     outcome = Generator("g1_23dof", cfg).generate(7, 0)
     assert outcome.clip is not None, outcome.reason
-    assert outcome.clip.frames == 30 + 15 and outcome.clip.fps == 30.0
+    assert outcome.clip.frames == 90 + 15 and outcome.clip.fps == 30.0
     assert check_clip(outcome.clip) == []
+
+
+def test_a_segment_too_fast_for_the_floor_is_rejected_by_dynamics() -> None:
+    """One second to shift the weight and lift a leg: the CoM can be kept over the soles,
+    but the centre of pressure it needs cannot."""
+    cfg = layout_config(segment_s=1.0)
+    reasons = {Generator("g1_23dof", cfg).generate(7, i).reason for i in range(2)}
+    assert reasons & {"centre of pressure", "friction", "airborne"}, reasons
 
 
 def test_same_seed_same_clips(generator: Generator, outcomes: list[Outcome]) -> None:

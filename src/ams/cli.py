@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.table import Table
+from rich.table import Column, Table
 
 from ams.errors import AmsError
 
@@ -136,14 +136,21 @@ def motion_ls(library: Annotated[Path, typer.Argument(help="Library folder.")]) 
 
 
 @motion_app.command("check")
-def motion_check(path: Annotated[Path, typer.Argument(help="A clip (.npz) or a library.")]
-                 ) -> None:
+def motion_check(
+    path: Annotated[Path, typer.Argument(help="A clip (.npz) or a library.")],
+    dynamic: Annotated[bool, typer.Option(
+        "--dynamic", help="Also report what the floor must do for each valid clip: the "
+        "share of frames whose required centre of pressure (MuJoCo inverse dynamics) lies "
+        "beyond 2/5/10 cm outside the soles in contact, the longest airborne stretch and "
+        "the friction needed.")] = False,
+) -> None:
     """Validate clips: one line per problem; exit code 1 if any clip is invalid."""
     from ams.motion.clip import load_clip
     from ams.motion.library import MANIFEST, Library
     from ams.motion.validate import check_clip
 
     problems: list[str] = []
+    valid = []
     checked = 0
     if path.is_dir() or path.name == MANIFEST:
         lib = Library.open(path if path.is_dir() else path.parent)
@@ -156,21 +163,43 @@ def motion_check(path: Annotated[Path, typer.Argument(help="A clip (.npz) or a l
                     found = check_clip(clip)
                     if clip.frames != entry.frames or abs(clip.fps - entry.fps) > 1e-9:
                         found.append("frames or fps differ from the manifest")
+                    if not found:
+                        valid.append(clip)
                 except AmsError as exc:
                     found = [str(exc)]
             problems += [f"{entry.name}: {p}" for p in found]
     else:
         checked = 1
         try:
-            problems = [f"{path}: {p}" for p in check_clip(load_clip(path))]
+            clip = load_clip(path)
+            problems = [f"{path}: {p}" for p in check_clip(clip)]
+            if not problems:
+                valid.append(clip)
         except AmsError as exc:
             problems = [str(exc)]
     for line in problems:
         print(line)
+    if dynamic and valid:
+        _print_dynamic(valid)
     bad = len({p.split(":")[0] for p in problems})
     print(f"{checked} clips checked, {bad} invalid")
     if problems:
         raise typer.Exit(1)
+
+
+def _print_dynamic(clips: list) -> None:
+    from ams.robot import load_robot
+    from ams.robot.dynamics import dynamic_report
+
+    table = Table(Column("clip", no_wrap=True), "source", "CoP >2 cm", ">5 cm", ">10 cm",
+                  "airborne s", "friction μ", title="required ground wrench (inverse dynamics)")
+    for clip in sorted(clips, key=lambda c: c.name):
+        s = dynamic_report(load_robot(clip.robot), clip.root_pos, clip.root_quat,
+                           clip.joint_pos, clip.contacts, clip.fps).summary()
+        table.add_row(clip.name, clip.source, f"{s['cop_beyond_2cm']:.1%}",
+                      f"{s['cop_beyond_5cm']:.1%}", f"{s['cop_beyond_10cm']:.1%}",
+                      f"{s['longest_airborne_s']:.2f}", f"{s['max_friction_ratio']:.2f}")
+    (console if console.is_terminal else Console(width=160)).print(table)
 
 
 @bench_app.command("sim")
@@ -385,9 +414,12 @@ def synth(
     seed: Annotated[int, typer.Option(help="Clip i depends only on (seed, i).")] = 0,
     workers: Annotated[int, typer.Option(help="Worker processes.")] = 1,
     sheet: Annotated[int, typer.Option(help="Clips on the PNG contact sheet (0: none).")] = 4,
-    fps: Annotated[float, typer.Option(help="Clip frame rate (the library's).")] = 50.0,
-    segment_s: Annotated[float, typer.Option(help="Seconds of the init→target part.")] = 2.0,
-    hold_s: Annotated[float, typer.Option(help="Seconds holding the target pose.")] = 1.0,
+    fps: Annotated[float | None, typer.Option(
+        help="Clip frame rate (the library's) [default: 50].")] = None,
+    segment_s: Annotated[float | None, typer.Option(
+        help="Seconds of the init→target part [default: 3].")] = None,
+    hold_s: Annotated[float | None, typer.Option(
+        help="Seconds holding the target pose [default: 1].")] = None,
     reverse: Annotated[bool, typer.Option(help="Append the init→target part reversed.")] = True,
 ) -> None:
     """Synthetic balance motions (Algorithm 1): resumable, deterministic per seed."""

@@ -13,8 +13,15 @@ from dataclasses import dataclass
 class SynthConfig:
     # Timing: the optimised init→target segment, then a hold, then the segment reversed.
     fps: float = 50.0
-    frames: int = 100  # init→target segment (2 s, like 60 frames at 30 fps)
-    shift_fraction: float = 1.0 / 3.0  # first part: pelvis over the support foot
+    # init→target segment: 3 s. The public generator's 2 s are too fast for the floor: the
+    # CoM has to reach the support sole and stop there with the centre of pressure inside the
+    # soles (ams.synth.references.lipm_shift). Measured on seed 0: 4 of 16 two-second
+    # segments pass the inverse-dynamics check, 15 of 16 three-second ones.
+    frames: int = 150
+    shift_fraction: float = 0.4  # first part, both feet down: CoM over the support sole
+    # Share of the shift over which the centre of pressure moves onto the support sole; the
+    # CoM follows it (inverted pendulum) and has settled over the sole by lift-off.
+    settle_fraction: float = 0.5
     hold_frames: int = 50
     reverse: bool = True
 
@@ -25,7 +32,10 @@ class SynthConfig:
     swing_rot: tuple[float, float, float] = (0.3, 0.5, 0.5)  # max |roll|, |pitch|, |yaw| rad
     pelvis_height: tuple[float, float] = (0.30, 0.80)
     knee_bend: tuple[float, float] = (0.3, 1.0)  # initial knee angle (rad); hips/ankles follow
-    stance_roll: tuple[float, float] = (-0.05, 0.10)  # initial hip roll outwards (rad)
+    # Initial hip roll outwards (rad). Wider stances cannot put the CoM over one sole with
+    # both feet flat: the other ankle's roll saturates (measured), and the CoM then has to
+    # move after lift-off, which needs a centre of pressure outside the sole.
+    stance_roll: tuple[float, float] = (-0.05, 0.03)
     upper_body_scale: float = 0.35  # upper-body joints ~ U(limits shrunk to this fraction)
 
     # Stage-1 weights.
@@ -39,7 +49,7 @@ class SynthConfig:
     w_limits: float = 1.0e4  # public: 500
     w_rest: float = 0.5
     w_vel: float = 5.0
-    w_acc: float = 10.0
+    w_acc: float = 1.0e4  # public: 10; CoM jitter of 1 mm/frame² is 0.18 m of CoP at 50 fps
     w_ground: float = 1.0e5
     ground_margin_m: float = 0.002
     w_self: float = 500.0  # body–body clearance (the G1's capsules), not in the public generator
@@ -47,15 +57,20 @@ class SynthConfig:
     self_margin_m: float = 0.02  # contacts this close are reported to the optimiser
     self_contacts: int = 8  # rows per frame (fixed shape): the deepest contacts
 
-    # Stage-2 additions.
-    w_com: float = 50.0
+    # Stage-2 additions: CoM ground point and the centre of pressure (cart-table model of
+    # the CoM's acceleration) inside the support region, both as squared hinges.
+    w_com: float = 1.0e3  # public: 50; the CoM reference is dynamically feasible here
     w_balance: float = 2.0e4
+    w_cop: float = 10.0  # a guard: the LIPM CoM reference already keeps the CoP inside
 
-    # Support rectangle: centre = support ankle + offset in x; half-sizes.
-    rect_offset_x: float = 0.03
-    rect_opt: tuple[float, float] = (0.06, 0.03)
-    rect_val: tuple[float, float] = (0.10, 0.035)
-    epsilon: float = 0.005
+    # Support regions come from the physical sole (ams.robot.support), shrunk by these
+    # margins (x, y) for the optimiser so that validation on the whole sole has slack.
+    com_margin: tuple[float, float] = (0.035, 0.01)
+    cop_margin: tuple[float, float] = (0.03, 0.01)
+    epsilon: float = 0.005  # CoM ground point beyond the sole, m
+    # The centre of pressure that MuJoCo's inverse dynamics of the finished clip requires:
+    # beyond the soles in contact by at most this on every frame, inside the friction cone.
+    cop_tolerance_m: float = 0.02
 
     # Solver.
     stage1_iters: int = 15
@@ -74,12 +89,22 @@ class SynthConfig:
     def shift_frames(self) -> int:
         return max(1, round(self.frames * self.shift_fraction))
 
+    @property
+    def settle_frames(self) -> int:
+        return max(1, min(self.shift_frames, round(self.shift_frames * self.settle_fraction)))
 
-def layout_config(fps: float = 50.0, segment_s: float = 2.0, hold_s: float = 1.0,
-                  reverse: bool = True, **overrides: object) -> SynthConfig:
-    """Defaults retimed to ``fps``: the segment and hold keep their durations in seconds."""
+
+def layout_config(fps: float | None = None, segment_s: float | None = None,
+                  hold_s: float | None = None, reverse: bool = True, **overrides: object
+                  ) -> SynthConfig:
+    """Defaults retimed to ``fps``: the segment and hold keep their durations in seconds
+    (each defaults to SynthConfig's)."""
     from ams.errors import AmsError
 
+    base = SynthConfig()
+    fps = base.fps if fps is None else fps
+    segment_s = base.frames / base.fps if segment_s is None else segment_s
+    hold_s = base.hold_frames / base.fps if hold_s is None else hold_s
     if not (fps > 0 and segment_s > 0 and hold_s >= 0):
         raise AmsError("--fps and --segment-s must be positive and --hold-s ≥ 0")
     frames = round(segment_s * fps)

@@ -7,7 +7,9 @@ accepted clips is the first N accepted indices whatever the worker count or resu
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
+import os
 import re
 import time
 from collections import Counter
@@ -27,7 +29,7 @@ from ams.synth.problem import Problem, pin_support
 from ams.synth.references import References, build_references
 from ams.synth.sampling import Sample, clip_rng, sample_clip
 from ams.synth.solver import BandedLM
-from ams.synth.validate import validate_segment
+from ams.synth.validate import layout, segment_contacts, validate_segment
 
 
 @dataclass
@@ -86,19 +88,9 @@ class Generator:
 
     def to_clip(self, name: str, sample: Sample, refs: References, q: np.ndarray) -> Clip:
         """Layout init → target → hold → reversed, with contact labels from the phases."""
-        cfg = self.cfg
-        sup = 0 if sample.support == "left" else 1
-        contacts = np.ones((len(q), 2), dtype=bool)
-        contacts[refs.single, 1 - sup] = False
-        parts_q, parts_c = [q], [contacts]
-        if cfg.hold_frames > 0:
-            parts_q.append(np.repeat(q[-1:], cfg.hold_frames, axis=0))
-            parts_c.append(np.repeat(contacts[-1:], cfg.hold_frames, axis=0))
-        if cfg.reverse:
-            parts_q.append(q[::-1])
-            parts_c.append(contacts[::-1])
-        full, labels = np.concatenate(parts_q), np.concatenate(parts_c)
-        return clip_from_joints(self.robot, name=name, fps=cfg.fps, root_pos=full[:, 0:3],
+        full = layout(self.cfg, q)
+        labels = layout(self.cfg, segment_contacts(refs, sample.support))
+        return clip_from_joints(self.robot, name=name, fps=self.cfg.fps, root_pos=full[:, 0:3],
                                 root_quat=full[:, 3:7], joint_pos=full[:, self.robot.qpos_adr],
                                 source="synthetic", support_foot=sample.support,
                                 contacts=labels)
@@ -156,6 +148,23 @@ def existing_indices(library: Library, robot: str, seed: int) -> list[int]:
                   if (m := pattern.match(name)) and library.entries[name].source == "synthetic")
 
 
+@contextlib.contextmanager
+def _one_blas_thread_each() -> Iterator[None]:
+    """Spawned workers start with one BLAS/OpenMP thread each: W workers each running
+    OpenBLAS on every core thrash (measured on 2 cores: 0.20 accepted clips/s against 1.5)."""
+    names = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    saved = {name: os.environ.get(name) for name in names}
+    os.environ.update({name: "1" for name in names})
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
 def _outcomes(robot: str, cfg: SynthConfig, seed: int, start: int, workers: int
               ) -> Iterator[Outcome]:
     """Outcomes of indices start, start+1, … in order (endless; the caller stops)."""
@@ -167,7 +176,8 @@ def _outcomes(robot: str, cfg: SynthConfig, seed: int, start: int, workers: int
             index += 1
     context = multiprocessing.get_context("spawn")
     batch = 16 * workers
-    with context.Pool(workers, initializer=_init_worker, initargs=(robot, cfg)) as pool:
+    with _one_blas_thread_each(), context.Pool(workers, initializer=_init_worker,
+                                               initargs=(robot, cfg)) as pool:
         index = start
         while True:
             tasks = [(seed, i) for i in range(index, index + batch)]

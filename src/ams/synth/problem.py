@@ -15,12 +15,14 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ams.robot import Robot
+from ams.robot.dynamics import GRAVITY
 from ams.synth.config import SynthConfig
 from ams.synth.references import References
 
 # Row layout of the per-frame residual block.
 SUP, SWING, PELVIS = 0, 6, 12
 LIM = 18
+LIFT_OFF_RAMP_FRAMES = 5
 
 
 class Problem:
@@ -78,6 +80,11 @@ class Problem:
             swing_body = self.model.body(self.robot.foot_bodies[1 if support == "left" else 0]).id
             on_swing = self.model.geom_bodyid[self.geoms] == swing_body
             margin[np.ix_(~refs.single, on_swing)] = 0.0
+            # After lift-off the swing foot's clearance grows over a few frames: a step in
+            # the clearance would be a jolt of the whole body at lift-off.
+            since = np.cumsum(refs.single)
+            ramp = np.clip(since / LIFT_OFF_RAMP_FRAMES, 0.0, 1.0)
+            margin[:, on_swing] *= ramp[:, None]
         self.ground_margin = margin
 
     # -- forward pass -----------------------------------------------------------------------
@@ -90,7 +97,7 @@ class Problem:
         site_mat = np.empty((frames, 2, 9))
         pelvis = np.empty((frames, 3))
         pelvis_mat = np.empty((frames, 9))
-        com = np.empty((frames, 2))
+        com3 = np.empty((frames, 3))
         geom_z = np.empty((frames, self.ng))
         geom_axis_z = np.empty((frames, self.ng))
         ids = [self.sup_site, self.swing_site]
@@ -99,7 +106,7 @@ class Problem:
             data.qpos[:] = q[t]
             mujoco.mj_kinematics(model, data)
             mujoco.mj_comPos(model, data)  # also the cdof that MuJoCo's Jacobians read
-            com[t] = data.subtree_com[1, :2]
+            com3[t] = data.subtree_com[1]
             site_pos[t] = data.site_xpos[ids]
             site_mat[t] = data.site_xmat[ids]
             pelvis[t] = data.xpos[1]
@@ -108,6 +115,7 @@ class Problem:
             geom_axis_z[t] = data.geom_xmat[self.geoms, 8]
             mujoco.mj_collision(model, data)
             contacts[t] = self._self_contacts(data)
+        com = com3[:, :2]
         ground = geom_z - np.abs(self._half[self.geoms] * geom_axis_z) - self._radius[self.geoms]
         r = np.zeros((frames, self.rows))
         w = np.sqrt
@@ -133,6 +141,7 @@ class Problem:
             for k, (dist, _) in enumerate(found):
                 r[t, self.self_row + k] = w(cfg.w_self) * (dist - cfg.self_clearance_m)
         self._state = (joints, com, ground, contacts)
+        self._com3 = com3
         return r
 
     def _self_contacts(self, data: mujoco.MjData) -> list[tuple[float, int]]:
@@ -147,9 +156,48 @@ class Problem:
     def _hinge(self, com: np.ndarray) -> np.ndarray:
         refs = self.refs
         assert refs is not None
-        offset = com - refs.rect_center
-        half = np.array(self.cfg.rect_opt) + refs.rect_extra
-        return np.sign(offset) * np.maximum(np.abs(offset) - half, 0.0)
+        half = refs.sole_half - np.array(self.cfg.com_margin) + refs.rect_extra
+        return box_hinge(com - refs.rect_center, half)
+
+    # -- centre of pressure: residuals that couple each frame to its neighbours ---------------
+    def cop_residuals(self) -> np.ndarray:
+        """(T, 2) hinge of the cart-table centre of pressure against its region, weighted;
+        zeros outside stage 2. Needs the last ``forward``."""
+        if self.stage != 2:
+            return np.zeros((self.frames, 2))
+        refs = self.refs
+        assert refs is not None
+        cop, self._cop_height = self._cop(self._com3)
+        half = refs.sole_half - np.array(self.cfg.cop_margin) + refs.cop_extra
+        self._cop_offset = cop - refs.cop_center
+        self._cop_half = half
+        return np.sqrt(self.cfg.w_cop) * box_hinge(self._cop_offset, half)
+
+    def _cop(self, com: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cart-table CoP p = c_xy − h·c̈_xy, h = c_z / (g + c̈_z), with the segment at rest
+        before its first frame and after its last (the clip holds its last frame)."""
+        fps2 = self.cfg.fps ** 2
+        padded = np.concatenate([com[:1], com, com[-1:]])
+        acc = (padded[2:] - 2 * padded[1:-1] + padded[:-2]) * fps2
+        height = com[:, 2] / np.maximum(GRAVITY + acc[:, 2], 1.0)
+        return com[:, :2] - height[:, None] * acc[:, :2], height
+
+    def cop_jacobian(self) -> np.ndarray:
+        """(T, 3, 2, nv): d r_t / d q_{t−1}, d q_t, d q_{t+1} of ``cop_residuals`` (the
+        height h held fixed, a Gauss–Newton approximation); needs ``jacobian`` first."""
+        out = np.zeros((self.frames, 3, 2, self.nv))
+        if self.stage != 2:
+            return out
+        jc = self._jcom[:, :2]  # (T, 2, nv)
+        k = self._cop_height[:, None, None] * self.cfg.fps ** 2
+        out[:, 1] = jc * (1.0 + 2.0 * k)
+        out[1:, 0] = -k[1:] * jc[:-1]
+        out[:-1, 2] = -k[:-1] * jc[1:]
+        # The padded ends repeat the edge frame: its two coefficients fold together.
+        out[0, 1] -= k[0] * jc[0]
+        out[-1, 1] -= k[-1] * jc[-1]
+        outside = np.abs(self._cop_offset) > self._cop_half  # (T, 2)
+        return out * (np.sqrt(self.cfg.w_cop) * outside)[:, None, :, None]
 
     # -- Jacobians of the last forward pass -------------------------------------------------
     def jacobian(self) -> np.ndarray:
@@ -202,9 +250,15 @@ class Problem:
             outside = self._hinge(com) != 0.0  # d/dp of sign(p)·max(|p| − s, 0) is 1 outside
             jac[:, self.bal_row:self.ground_row] = (w(cfg.w_balance) * outside[:, :, None]
                                                     * jcom[:, :2])
+        self._jcom = jcom
         jac[:, self.ground_row:self.self_row] *= w(cfg.w_ground)
         jac[:, self.self_row:] *= w(cfg.w_self)
         return jac
+
+
+def box_hinge(offset: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """sign(o)·max(|o| − s, 0): zero inside the box, the signed excess outside."""
+    return np.sign(offset) * np.maximum(np.abs(offset) - half, 0.0)
 
 
 def _rot_error(mat: np.ndarray, ref: np.ndarray) -> np.ndarray:

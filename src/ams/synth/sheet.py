@@ -1,17 +1,20 @@
 """A PNG contact sheet of a few clips: side and top views with skeleton, CoM track and the
-validation rectangle, because people look rather than read."""
+support sole (ams.robot.support), because people look rather than read."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
-from matplotlib.patches import Rectangle
+from matplotlib.patches import Polygon
+from scipy.spatial.transform import Rotation
 
+from ams.motion import quat
 from ams.motion.clip import Clip
 from ams.plotting import plt, save_figure
 from ams.robot import load_robot
 from ams.robot.kinematics import forward_kinematics
+from ams.robot.support import sole_corners_world
 from ams.synth.config import SynthConfig
 
 
@@ -34,7 +37,6 @@ def contact_sheet(clips: list[Clip], path: Path, cfg: SynthConfig | None = None)
         parents = np.array([model.body_parentid[b] - 1 for b in range(1, model.nbody)])
         kin = forward_kinematics(robot, clip.root_pos, clip.root_quat, clip.joint_pos)
         sup = 0 if clip.support_foot == "left" else 1
-        ankle = clip.body_pos_w[0, robot.body_index(robot.foot_bodies[sup])]
         target = min(cfg.frames, clip.frames) - 1
         keys = np.linspace(0, target, 4).astype(int)
         for col, dims, title in ((0, (0, 2), "side (x–z)"), (1, (0, 1), "top (x–y)")):
@@ -45,10 +47,12 @@ def contact_sheet(clips: list[Clip], path: Path, cfg: SynthConfig | None = None)
             ax.plot(kin.com[:, dims[0]], kin.com[:, dims[1]], "-", color="tab:red", lw=1.5,
                     label="CoM")
             if col == 1:
-                half = np.array(cfg.rect_val)
-                centre = ankle[:2] + np.array([cfg.rect_offset_x, 0.0])
-                ax.add_patch(Rectangle(tuple(centre - half), *(2 * half), fill=False,
-                                       color="tab:green", lw=1.5, label="support"))
+                foot = robot.body_index(robot.foot_bodies[sup])
+                corners = sole_corners_world(robot, clip.body_pos_w[0, foot],
+                                             Rotation.from_quat(quat.wxyz_to_xyzw(
+                                                 clip.body_quat_w[0, foot])).as_matrix())
+                ax.add_patch(Polygon(corners, closed=True, fill=False, color="tab:green",
+                                     lw=1.5, label="support sole"))
             else:
                 ax.axhline(0.0, color="0.5", lw=0.8)
             ax.set_aspect("equal")

@@ -1,9 +1,11 @@
 """Levenberg–Marquardt over the whole segment with a block-banded normal-equation solve.
 
 Per-frame residuals give a block-diagonal JᵀJ; smoothness (velocity and acceleration of the
-tangent-space trajectory) couples each frame to its two neighbours on either side. So the
-system has lower bandwidth 2·nv, and ``solveh_banded`` factors it in O(T·nv·(2nv)²),
-instead of O((T·nv)³) for the dense (T·nv)² matrix.
+tangent-space trajectory) couples each frame to its two neighbours on either side (the same
+dof only), and the
+centre-of-pressure rows of frame t (a second difference of the CoM) couple all dofs of
+frames t−1..t+1. So the system has lower bandwidth 3·nv − 1, and ``solveh_banded`` factors
+it in O(T·nv·(3nv)²), instead of O((T·nv)³) for the dense (T·nv)² matrix.
 """
 
 from __future__ import annotations
@@ -40,28 +42,50 @@ class BandedLM:
         self._diag_cols = starts[:, None] + lj[None, :]
         cfg = problem.cfg
         d1 = np.diff(np.eye(frames), axis=0)  # (T−1, T)
-        d2 = np.diff(np.eye(frames), n=2, axis=0)
+        # Second differences with the segment at rest before its first frame and after its
+        # last (the clip holds its last frame): the motion must start and stop smoothly.
+        eye = np.eye(frames)
+        d2 = np.diff(np.vstack([eye[:1], eye, eye[-1:]]), n=2, axis=0)  # (T, T)
         self._d1, self._d2 = d1, d2
         self._w_vel, self._w_acc = cfg.w_vel, cfg.w_acc
         smooth = cfg.w_vel * d1.T @ d1 + cfg.w_acc * d2.T @ d2  # (T, T) pentadiagonal
         self._smooth = smooth
-        self._smooth_band = np.zeros((2 * nv + 1, frames * nv))
+        self._smooth_band = np.zeros((3 * nv, frames * nv))
         for k in range(3):
             values = np.diagonal(smooth, -k)  # smooth[t+k, t]
             for dof in range(nv):
                 self._smooth_band[k * nv, np.arange(frames - k) * nv + dof] = values
+        self._coupled = self._coupled_indices()
+
+    def _coupled_indices(self) -> list[tuple[int, int, np.ndarray, tuple[np.ndarray, ...]]]:
+        """For each pair of neighbour offsets (a ≥ b) of a coupled residual at frame t: the
+        frames t where both exist and the band positions of block (t+a, t+b)."""
+        frames, nv = self.frames, self.nv
+        out = []
+        i, j = np.meshgrid(np.arange(nv), np.arange(nv), indexing="ij")
+        for a in (-1, 0, 1):
+            for b in (-1, 0, 1):
+                if a < b:
+                    continue
+                t = np.arange(max(0, -b, -a), min(frames, frames - a, frames - b))
+                keep = (i >= j) if a == b else np.ones_like(i, dtype=bool)
+                rows = (t[:, None] + a) * nv + i[keep][None, :]
+                cols = (t[:, None] + b) * nv + j[keep][None, :]
+                out.append((a, b, t, (rows - cols, cols, i[keep], j[keep])))
+        return out
 
     def _smooth_terms(self, q: np.ndarray) -> tuple[float, np.ndarray]:
         v = difference(q, self.problem.joint_qpos)
-        a = np.diff(v, axis=0)
+        a = np.concatenate([v[:1], np.diff(v, axis=0), -v[-1:]])  # rest-padded, as _d2
         cost = self._w_vel * float(np.sum(v * v)) + self._w_acc * float(np.sum(a * a))
         grad = self._w_vel * self._d1.T @ v + self._w_acc * self._d2.T @ a
         return cost, grad
 
     def cost(self, q: np.ndarray) -> tuple[float, np.ndarray]:
         r = self.problem.forward(q)
+        coupled = self.problem.cop_residuals()
         smooth_cost, _ = self._smooth_terms(q)
-        return float(np.sum(r * r)) + smooth_cost, r
+        return float(np.sum(r * r)) + float(np.sum(coupled * coupled)) + smooth_cost, r
 
     def normal_equations(self, q: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Banded (lower) JᵀJ and the gradient Jᵀr, at the last forward pass."""
@@ -71,7 +95,23 @@ class BandedLM:
         grad = (jac_t @ r[:, :, None])[:, :, 0] + self._smooth_terms(q)[1]
         band = self._smooth_band.copy()
         band[self._diag_rows, self._diag_cols] += blocks[:, self._li, self._lj]
+        self._add_coupled(band, grad)
         return band, grad.reshape(-1)
+
+    def _add_coupled(self, band: np.ndarray, grad: np.ndarray) -> None:
+        """Gauss–Newton terms of the residuals that span frames t−1..t+1 (the CoP rows)."""
+        r = self.problem.cop_residuals()
+        if not r.any():
+            return
+        jac = self.problem.cop_jacobian()  # (T, 3, k, nv), offsets −1, 0, +1
+        frames = self.frames
+        jac_t = jac.transpose(0, 1, 3, 2)  # (T, 3, nv, k)
+        for offset in (-1, 0, 1):
+            t = np.arange(max(0, -offset), min(frames, frames - offset))
+            grad[t + offset] += (jac_t[t, offset + 1] @ r[t, :, None])[:, :, 0]
+        for a, b, t, (band_rows, band_cols, i, j) in self._coupled:
+            block = jac_t[t, a + 1] @ jac[t, b + 1]  # batched BLAS, as normal_equations
+            band[band_rows, band_cols] += block[:, i, j]
 
     def solve_step(self, band: np.ndarray, grad: np.ndarray) -> np.ndarray:
         if self.dense:

@@ -28,6 +28,8 @@ class StepContext:
     foot_pos: torch.Tensor  # (N, 2, 3) robot sole points
     foot_vel: torch.Tensor  # (N, 2, 3)
     foot_rot: torch.Tensor  # (N, 2, 3, 3)
+    sole_pos: torch.Tensor  # (N, 2, 3) centres of the physical soles (ams.robot.support)
+    sole_half: torch.Tensor  # (2,) half-size of a sole along the foot's x and y
     foot_contact: torch.Tensor  # (N, 2) bool from contact forces
     actions: torch.Tensor
     last_actions: torch.Tensor

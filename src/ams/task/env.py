@@ -15,6 +15,7 @@ import torch
 from ams.errors import AmsError
 from ams.motion.clip import Clip
 from ams.robot import Robot
+from ams.robot.support import sole
 from ams.sim import MujocoCpuBackend
 from ams.sim.backend import SimBackend
 from ams.task import kernels
@@ -140,6 +141,8 @@ class TrackingEnv:
             cfg=cfg, bank=self.bank, state_from=self.backend.state_from,
             body_index=self.body_index, anchor=self.anchor, feet=tuple(self.feet),
             foot_sites_local=self.foot_sites_local, end_effectors=tuple(self.end_effectors),
+            sole_centre_local=torch.tensor(sole(robot).centre, dtype=torch.float32),
+            sole_half=torch.tensor(sole(robot).half_size, dtype=torch.float32),
             default_joint_pos=self.default_joint_pos, action_scale=self.action_scale,
             joint_limits=self.joint_limits, soft_limits=self.soft_limits,
             weight_n=self.weight_n, step_dt=self.step_dt,

@@ -37,6 +37,8 @@ class StepSpec:
     anchor: int
     feet: tuple[int, ...]
     foot_sites_local: torch.Tensor
+    sole_centre_local: torch.Tensor  # (3,) sole centre in the foot body frame
+    sole_half: torch.Tensor  # (2,)
     end_effectors: tuple[int, ...]
     default_joint_pos: torch.Tensor
     action_scale: torch.Tensor
@@ -90,6 +92,8 @@ def context(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor,
         ref_body_pos_rel=ref_pos, ref_body_rot_rel=ref_rot, anchor=spec.anchor,
         feet=feet, foot_pos=foot_pos, foot_vel=state.body_lin_vel_w[:, feet],
         foot_rot=foot_rot,
+        sole_pos=state.body_pos_w[:, feet] + rotate(foot_rot, spec.sole_centre_local),
+        sole_half=spec.sole_half,
         foot_contact=state.contact_force[:, feet] > spec.cfg.observations.contact_threshold_n,
         actions=actions, last_actions=last_actions,
         is_synthetic=spec.bank.is_synthetic[motion],

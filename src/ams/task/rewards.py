@@ -22,9 +22,10 @@ Every term is multiplied by its weight and the policy period (as mjlab does).
 | slippage | Σ_f ‖v_f,xy‖ while in contact |
 | termination | 1 on a non-timeout termination |
 
-The support region is made of the feet the reference has in contact: a rectangle per foot
-(centre 0.03 m ahead of the sole, half-size 0.10 × 0.035 m, the AMS generator's validation
-rectangle) and, in double support, the strip swept between both rectangles.
+The support region is made of the feet the reference has in contact: per foot the physical
+sole (ams.robot.support: the extent of the foot's collision geoms, the same rectangle the
+generator and its validation use) and, in double support, the convex hull of both; one
+distance function (ams.robot.support) serves the reward and the offline checks.
 """
 
 from __future__ import annotations
@@ -33,44 +34,15 @@ from collections.abc import Callable
 
 import torch
 
+from ams.robot.support import sole_corners, support_polygon_distance
 from ams.task.context import StepContext
-from ams.task.rotations import angle_between, rotate_inverse, yaw_matrix
-
-SUPPORT_CENTRE_X = 0.03
-SUPPORT_HALF_SIZE = (0.10, 0.035)
+from ams.task.rotations import angle_between
 
 
 def _grouped(per_body: torch.Tensor, groups: torch.Tensor) -> torch.Tensor:
     """(N, Bt) per-body errors → (N, G) group means; ``groups`` (G, Bt) holds each group's
     averaging weights (its 0/1 mask divided by its size)."""
     return (per_body.unsqueeze(-2) * groups).sum(-1)  # elementwise: fuses when compiled
-
-
-def support_distance(com_xy: torch.Tensor, foot_pos: torch.Tensor, foot_rot: torch.Tensor,
-                     support: torch.Tensor) -> torch.Tensor:
-    """Distance (N,) of the CoM ground point to the support region of the feet in
-    ``support`` (N, 2) bool; zero where no foot supports (flight)."""
-    yaw = yaw_matrix(foot_rot)
-    centre = foot_pos[..., :2] + SUPPORT_CENTRE_X * yaw[..., :2, 0]
-    offset = torch.nn.functional.pad(com_xy[:, None] - centre, (0, 1))
-    local = rotate_inverse(yaw, offset)[..., :2]
-    half = torch.tensor(SUPPORT_HALF_SIZE, dtype=com_xy.dtype)
-    per_foot = torch.clamp(local.abs() - half, min=0.0).norm(dim=-1)  # (N, 2)
-    best = torch.where(support, per_foot, torch.full_like(per_foot, 1e3)).min(dim=1).values
-    # Double support: the strip swept by the rectangles between both centres, its half-width
-    # the rectangles' extent across the segment (exact for parallel feet).
-    a, b = centre[:, 0], centre[:, 1]
-    ab = b - a
-    length = torch.linalg.vector_norm(ab, dim=-1, keepdim=True).clamp(min=1e-9)
-    across = torch.stack([-ab[:, 1], ab[:, 0]], dim=-1) / length  # (N, 2)
-    extent = ((across[:, None] * yaw[..., :2, 0]).sum(-1).abs() * SUPPORT_HALF_SIZE[0]
-              + (across[:, None] * yaw[..., :2, 1]).sum(-1).abs() * SUPPORT_HALF_SIZE[1])
-    t = ((com_xy - a) * ab).sum(-1) / length[:, 0].pow(2)
-    closest = a + t.clamp(0.0, 1.0)[:, None] * ab
-    segment = torch.clamp(torch.linalg.vector_norm(com_xy - closest, dim=-1)
-                          - extent.mean(dim=1), min=0.0)
-    best = torch.where(support.all(dim=1), torch.minimum(best, segment), best)
-    return torch.where(support.any(dim=1), best, torch.zeros_like(best))
 
 
 ErrorFn = Callable[[StepContext, dict[str, torch.Tensor]], torch.Tensor]
@@ -118,7 +90,10 @@ def joint_vel(ctx: StepContext, groups: dict) -> torch.Tensor:
 
 
 def com_support(ctx: StepContext, groups: dict) -> torch.Tensor:
-    d = support_distance(ctx.state.com_w[:, :2], ctx.foot_pos, ctx.foot_rot, ctx.ref.contacts)
+    corners = sole_corners(ctx.sole_pos, ctx.foot_rot, ctx.sole_half)
+    support = ctx.ref.contacts
+    d = support_polygon_distance(ctx.state.com_w[:, :2], corners, support)
+    d = torch.where(support.any(-1), d, torch.zeros_like(d))  # flight: no support to miss
     return d.pow(2)[:, None]
 
 
