@@ -137,3 +137,60 @@ def test_unknown_option_values_are_clear_errors(tmp_path, holosoma_paths):
     result = run_ams("motion", "ls", tmp_path / "nowhere")
     assert result.returncode == 2 and "not a motion library" in result.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_concurrent_imports_keep_every_clip(tmp_path, g1_23):
+    """Two imports into one library at once: the manifest lists both writers' clips."""
+    import subprocess
+    import sys
+
+    sources = []
+    for k in range(2):
+        folder = tmp_path / f"src{k}"
+        folder.mkdir()
+        for i in range(3):
+            standing_clip(g1_23, frames=20 + i, name=f"w{k}_{i}").save(folder / f"w{k}_{i}.npz")
+        sources.append(folder)
+    lib = tmp_path / "lib"
+    procs = [subprocess.Popen([sys.executable, "-m", "ams.cli", "motion", "import", str(s),
+                               "--into", str(lib)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for s in sources]
+    for proc in procs:
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err
+    names = sorted(Library.open(lib).entries)
+    assert names == sorted(f"w{k}_{i}" for k in range(2) for i in range(3))
+    assert run_ams("motion", "check", lib).returncode == 0
+
+
+def test_check_reports_clip_files_the_manifest_does_not_list(library, tmp_path, g1_23):
+    import shutil
+
+    copy = tmp_path / "lib"
+    shutil.copytree(library, copy)
+    standing_clip(g1_23, name="stray").save(copy / "stray.npz")
+    result = run_ams("motion", "check", copy)
+    assert result.returncode == 1 and "stray.npz: clip file not listed" in result.stdout
+
+
+@pytest.mark.parametrize("field, value, phrase", [
+    ("file", "../../etc/passwd", "not a file inside the library"),
+    ("file", "/etc/passwd", "not a file inside the library"),
+    ("frames", "many", "frames must be a whole number"),
+    ("fps", 0, "fps must be a positive number"),
+    ("split", "nope", "split must be one of"),
+])
+def test_a_manifest_entry_that_cannot_be_trusted_is_refused(library, tmp_path, field, value,
+                                                            phrase):
+    import shutil
+
+    copy = tmp_path / "lib"
+    shutil.copytree(library, copy)
+    manifest = json.loads((copy / "manifest.json").read_text())
+    manifest["clips"][0][field] = value
+    (copy / "manifest.json").write_text(json.dumps(manifest))
+    for args in (("motion", "check", copy), ("motion", "ls", copy)):
+        result = run_ams(*args)
+        lines = result.stderr.strip().splitlines()
+        assert result.returncode == 2 and len(lines) == 1 and phrase in lines[0], result.stderr
+        assert "Traceback" not in result.stderr

@@ -109,7 +109,9 @@ def test_hands_and_feet_track_the_scaled_human(cmu_result: Result) -> None:
 
 def test_29dof_variant_retargets_too(g1_29: Robot, cmu_points: np.ndarray) -> None:
     result = retarget_points("cmu_29", "01_01.bvh", cmu_points[240:600], CMU_FPS, g1_29)
-    assert result.report.status == "ok", result.report.reason()
+    # The window opens mid-jump: only the frames before the first landing are cut.
+    assert set(result.report.fired) <= {"unsupported_start"}, result.report.reason()
+    assert result.report.kept >= 0.9 * result.report.frames
     assert all(check_clip(c) == [] for c in result.clips)
     assert result.measures.ee_error.mean() < 0.02
 
@@ -143,6 +145,52 @@ def test_filter_rejects_hanging_from_bars(g1_23: Robot) -> None:
     assert result.report.status == "rejected"
     start, stop = result.report.fired["airborne_too_long"][0]
     assert stop - start > 0.8 * result.report.frames
+
+
+def test_leaning_on_something_is_cut_by_the_balance_rule(g1_23: Robot) -> None:
+    """Feet flat on the floor, the CoM far beyond the toes for two seconds: only a hand
+    on a wall could hold that, so the balance rule cuts it and says where."""
+    from ams.retarget.feasibility import Measures, evaluate
+    from ams.robot.dynamics import dynamic_report
+
+    from .test_support import _leaning
+
+    lean = _leaning(g1_23, 0.35, frames=100)
+    report = dynamic_report(g1_23, lean.root_pos, lean.root_quat, lean.joint_pos,
+                            lean.contacts, lean.fps)
+    frames = lean.frames
+    m = Measures(sole_z=np.zeros((frames, 2)), lowest_foot=np.zeros(frames),
+                 lowest_body=np.full(frames, 0.3), tilt_deg=np.full(frames, 20.0),
+                 pelvis_z=lean.root_pos[:, 2].copy(), self_depth=np.zeros(frames),
+                 ee_error=np.zeros((frames, 4)), cop_excursion=report.excursion_m,
+                 root_vel=np.zeros((frames, 3)))
+    result = evaluate(g1_23, lean.joint_pos, lean.joint_vel, lean.contacts, m, lean.fps)
+    assert result.status == "rejected"
+    assert result.fired["unsupported_balance"] == [(0, frames)]
+
+
+def test_kept_clips_start_standing_on_a_foot(cmu_result: Result) -> None:
+    m = cmu_result.measures
+    assert m.cop_excursion is not None and m.root_vel is not None
+    for start, _ in cmu_result.report.segments:
+        assert cmu_result.targets.contacts[start].any()
+        assert m.sole_z[start].min() <= 0.01
+        assert m.root_vel[start, 2] >= -0.3
+    # Jumps land: short CoP spikes at touch-down do not cut the clip.
+    assert cmu_result.report.kept >= 0.9 * cmu_result.report.frames
+
+
+def test_a_clip_starting_mid_fall_starts_later(g1_23: Robot, cmu_points: np.ndarray) -> None:
+    """Leading frames of flight (both feet up, sinking) are trimmed, not taken as a start."""
+    result = retarget_points("cmu", "01_01.bvh", cmu_points[WINDOW], CMU_FPS, g1_23)
+    airborne = np.flatnonzero(result.measures.sole_z.min(axis=1) > 0.05)
+    assert len(airborne), "01_01 has jumps"
+    take_off = int(airborne[0])
+    late = retarget_points("late", "01_01.bvh",
+                           cmu_points[WINDOW][int(take_off * CMU_FPS / 50) + 6:], CMU_FPS,
+                           g1_23)
+    first = late.report.segments[0][0]
+    assert late.targets.contacts[first].any() and late.measures.sole_z[first].min() <= 0.01
 
 
 # --- joint-position arrays --------------------------------------------------------------

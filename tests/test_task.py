@@ -282,3 +282,33 @@ def test_feedforward_targets_stop_the_stance_legs_sagging(g1_23, stand):
         sag[mode] = float((ctx.state.joint_pos - ctx.ref.joint_pos).abs().max())
     assert sag["reference"] > 0.05  # rad: the knees and hips give under the robot's weight
     assert sag["feedforward"] < 0.3 * sag["reference"]
+
+
+def _pelvis_heights(robot, assist, scale: float, steps: int = 120) -> np.ndarray:
+    from ams.task.config import AssistConfig, TerminationConfig
+
+    cfg = task_preset("ams")
+    cfg.assist = AssistConfig() if assist else None
+    never = float("inf")
+    cfg.terminations = TerminationConfig(never, never, never, never, -never)
+    cfg.command = dataclasses.replace(cfg.command, init_joint_noise=0.0, init_root_noise=0.0)
+    env = TrackingEnv(cfg, robot, [standing_reference(robot, 4.0)], num_envs=2, seed=0)
+    env.assist_scale.fill_(scale)
+    env.reset_to(torch.arange(2), torch.zeros(2, dtype=torch.long), torch.zeros(2,
+                                                                              dtype=torch.long))
+    heights = []
+    for _ in range(steps):
+        env.step(torch.zeros(2, env.num_actions))
+        heights.append(env.backend.state.body_pos_w[0, 0, 2].item())
+    env.close()
+    return np.array(heights)
+
+
+def test_the_pelvis_assist_holds_the_robot_up_and_fades_to_nothing(g1_23):
+    """Under the soft gains a zero-action robot sinks and falls within ~1.5 s; the assist
+    keeps it at the reference; at scale 0 the physics is exactly that without assist."""
+    free = _pelvis_heights(g1_23, assist=False, scale=1.0)
+    held = _pelvis_heights(g1_23, assist=True, scale=1.0)
+    faded = _pelvis_heights(g1_23, assist=True, scale=0.0)
+    assert free.min() < 0.4 and held.min() > 0.6  # sags (the legs are soft), never falls
+    np.testing.assert_array_equal(faded, free)

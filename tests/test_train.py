@@ -124,3 +124,57 @@ def test_a_run_stopped_before_its_first_iteration_still_saves(library, tmp_path)
     trainer = session.new_teacher("ams", library, tmp_path / "run", **_teacher(max_iterations=0))
     assert trainer.train() == "max_iterations"
     assert RunDir(tmp_path / "run").load_checkpoint()["iteration"] == 0
+
+
+def test_the_logged_frame_zero_curve_is_what_ams_eval_reports(library, tmp_path):
+    """Eval/* in metrics.jsonl is the paper's metric of the very checkpoint saved then."""
+    from ams.evaluate.curve import FrameZeroEvaluator
+    from ams.evaluate.run import evaluate_policy
+
+    trainer = session.new_teacher("ams", library, tmp_path / "run", **_teacher(
+        max_iterations=1))
+    trainer.cfg.eval_interval = 1
+    assert trainer.train(evaluate=FrameZeroEvaluator(trainer.cfg.task, trainer.clips)) \
+        == "max_iterations"
+    row = json.loads((tmp_path / "run" / "metrics.jsonl").read_text().splitlines()[-1])
+    summary = evaluate_policy(tmp_path / "run", library, tmp_path / "eval")
+    assert row["Eval/success_pct"] == summary["groups"]["all"]["success_pct"]
+    assert row["Eval/g_mpjpe_mm"] == pytest.approx(summary["groups"]["all"]["g_mpjpe_mm"],
+                                                   rel=1e-6)
+    assert 0.0 < row["Eval/frames_tracked_pct"] <= 100.0
+
+
+def _rows(run) -> list[dict]:
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    return [{k: v for k, v in r.items() if not k.startswith("Perf/")} for r in rows]
+
+
+def test_a_stopped_and_resumed_run_matches_the_uninterrupted_one(library, tmp_path):
+    """Every logged value of iterations 3-4 is identical whether or not the run stopped."""
+    whole = session.new_teacher("ams", library, tmp_path / "whole", **_teacher(
+        max_iterations=4))
+    whole.cfg.adaptive_sampling.interval = 1
+    assert whole.train() == "max_iterations"
+    parts = session.new_teacher("ams", library, tmp_path / "parts", **_teacher(
+        max_iterations=2))
+    parts.cfg.adaptive_sampling.interval = 1
+    assert parts.train() == "max_iterations"
+    # A crash after iteration 2's checkpoint left a row of iteration 3 behind: it goes.
+    with open(tmp_path / "parts" / "metrics.jsonl", "a") as handle:
+        handle.write(json.dumps({"iteration": 3, "Reward/total": -1.0}) + "\n{\"iter")
+    resumed = session.resume(tmp_path / "parts", max_iterations=4)
+    resumed.cfg.adaptive_sampling.interval = 1
+    assert resumed.train() == "max_iterations"
+    assert _rows(tmp_path / "parts") == _rows(tmp_path / "whole")
+
+
+def test_a_run_killed_before_its_first_checkpoint_resumes_from_the_start(library, tmp_path):
+    trainer = session.new_teacher("ams", library, tmp_path / "run", **_teacher(
+        max_iterations=1))
+    trainer.env.close()  # killed: a config, no checkpoint, a temporary file half-written
+    (tmp_path / "run" / "checkpoints").mkdir(parents=True, exist_ok=True)
+    (tmp_path / "run" / "checkpoints" / ".latest.pt.abc.tmp").write_bytes(b"half")
+    again = session.resume(tmp_path / "run")
+    assert again.iteration == 0
+    assert not list((tmp_path / "run" / "checkpoints").glob("*.tmp"))
+    assert again.train() == "max_iterations" and again.iteration == 1

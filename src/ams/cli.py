@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 import warnings
 from pathlib import Path
@@ -75,6 +76,12 @@ def robot_info(
                   f"{len(info['body_names'])} bodies · scene {info['mjcf_path']}")
 
 
+def _positive(option: str, value: float) -> None:
+    """Options that must be finite positive numbers (nan and inf pass typer's ranges)."""
+    if not (math.isfinite(value) and value > 0):
+        raise AmsError(f"{option} must be a positive number, got {value}")
+
+
 def _report_warnings(caught: list[warnings.WarningMessage]) -> None:
     for item in caught:
         err.print(f"warning: {item.message}", highlight=False, soft_wrap=True)
@@ -93,8 +100,10 @@ def motion_import(
     from ams.motion.clip import SOURCES
     from ams.motion.importers import import_file
     from ams.motion.library import SPLITS, Library
+    from ams.motion.validate import check_clip
     from ams.robot import load_robot
 
+    _positive("--fps", fps)
     if source not in SOURCES:
         raise AmsError(f"--source must be one of {', '.join(SOURCES)}, got {source!r}")
     if split not in SPLITS:
@@ -109,7 +118,13 @@ def motion_import(
     target = load_robot(robot)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        clips = [clip for path in files for clip in import_file(path, target, fps, source)]
+        clips = []
+        for path in files:
+            for clip in import_file(path, target, fps, source):
+                problems = check_clip(clip)  # import refuses what check would refuse
+                if problems:
+                    raise AmsError(f"{path}: {clip.name}: {problems[0]}")
+                clips.append(clip)
     _report_warnings(caught)
     changed = 0
     for clip in clips:
@@ -168,6 +183,9 @@ def motion_check(
                 except AmsError as exc:
                     found = [str(exc)]
             problems += [f"{entry.name}: {p}" for p in found]
+        for name in lib.unlisted_files():
+            checked += 1
+            problems.append(f"{name}: clip file not listed in {MANIFEST} (a lost import?)")
     else:
         checked = 1
         try:
@@ -241,13 +259,22 @@ def _run_training(trainer, label: str) -> None:
         task = bar.add_task(label, total=cfg.max_iterations, completed=trainer.iteration,
                             status="")
 
+        last_eval: dict = {}
+
         def update(iteration: int, logs: dict) -> None:
             status = f"reward {logs.get('Reward/total', 0):.3f}"
-            if "Episode/success" in logs:
-                status += f" · success {logs['Episode/success']:.0%}"
+            if "Episode/length_s" in logs:
+                status += f" · episodes {logs['Episode/length_s']:.1f} s"
+            if "Eval/success_pct" in logs:
+                last_eval.update(logs)
+            if last_eval:
+                status += (f" · from frame 0: success {last_eval['Eval/success_pct']:.0f} %, "
+                           f"{last_eval['Eval/frames_tracked_pct']:.0f} % of frames")
             bar.update(task, completed=iteration, status=status)
 
-        reason = trainer.train(update)
+        from ams.evaluate.curve import FrameZeroEvaluator
+
+        reason = trainer.train(update, FrameZeroEvaluator(trainer.cfg.task, trainer.clips))
     console.print(f"{label} stopped ({reason}) at iteration {trainer.iteration}; "
                   f"run folder {trainer.run.root}")
 
@@ -263,10 +290,14 @@ def _start_or_resume(resume: Path | None, new, max_iterations: int | None,
     _run_training(trainer, label)
 
 
-IterOpt = Annotated[int | None, typer.Option("--max-iterations", help="Stop at this iteration.")]
-TimeOpt = Annotated[float | None, typer.Option("--time-limit", help="Stop after MIN minutes.")]
-EnvsOpt = Annotated[int | None, typer.Option("--num-envs", help="Parallel environments.")]
+IterOpt = Annotated[int | None, typer.Option("--max-iterations", min=0,
+                                             help="Stop at this iteration.")]
+TimeOpt = Annotated[float | None, typer.Option("--time-limit", min=0.0,
+                                               help="Stop after MIN minutes.")]
+EnvsOpt = Annotated[int | None, typer.Option("--num-envs", min=1, help="Parallel environments.")]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed.")]
+SaveOpt = Annotated[int | None, typer.Option(
+    "--save-interval", min=1, help="Iterations between checkpoints (also one every 5 min).")]
 CompileOpt = Annotated[bool | None, typer.Option(
     "--compile/--no-compile", help="torch.compile the task maths (default: the budget's "
     "choice, on; a one-off ~20-60 s that very short runs may skip).")]
@@ -283,6 +314,7 @@ def train(
     num_envs: EnvsOpt = None, max_iterations: IterOpt = None, time_limit: TimeOpt = None,
     seed: SeedOpt = None,
     compile_task: CompileOpt = None,
+    save_interval: SaveOpt = None,
     resume: Annotated[Path | None, typer.Option("--resume", help="Continue this run.")] = None,
 ) -> None:
     """Train a PPO teacher with adaptive sampling and adaptive reward shaping."""
@@ -293,7 +325,7 @@ def train(
             raise AmsError("ams train needs --motions LIB and --out RUN (or --resume RUN)")
         return session.new_teacher(preset, motions, out, budget, num_envs=num_envs,
                                    max_iterations=max_iterations, time_limit_min=time_limit,
-                                   seed=seed, compile=compile_task)
+                                   seed=seed, compile=compile_task, save_interval=save_interval)
 
     _start_or_resume(resume, new, max_iterations, time_limit, "teacher")
 
@@ -505,15 +537,27 @@ def retarget(
     """
     from tqdm import tqdm
 
+    from ams.motion.library import SPLITS
     from ams.retarget.run import Job, run_jobs
     from ams.retarget.sources import list_sources, require_body_model
 
+    _positive("--fps", fps)
+    for name, value in (("--unit", unit), ("--source-fps", source_fps)):
+        if value is not None:
+            _positive(name, value)
+    if workers < 1:
+        raise AmsError(f"--workers must be ≥ 1, got {workers}")
+    if split not in SPLITS:
+        raise AmsError(f"--split must be one of {', '.join(SPLITS)}, got {split!r}")
+    if out.exists() and not out.is_dir():
+        raise AmsError(f"{out}: is a file, not a library folder")
     if fmt == "amass":
         require_body_model(body_model)
     paths = list_sources(sources, fmt)
     jobs = [Job(p.resolve(), fmt, robot, fps, out.resolve(), skeleton, unit, source_fps,
                 body_model) for p in paths]
-    with tqdm(total=len(jobs), desc="retarget", unit="clip", file=sys.stderr) as bar:
+    with tqdm(total=len(jobs), desc="retarget", unit="clip", file=sys.stderr,
+              disable=not sys.stderr.isatty()) as bar:
         def done(row: dict, messages: list[str]) -> None:
             for line in messages:
                 err.print(f"warning: {line}", highlight=False, soft_wrap=True)
@@ -550,12 +594,30 @@ def bench_retarget(
 
 
 def main() -> None:
-    """Entry point: user errors become one line on stderr and exit code 2."""
+    """Entry point: user errors (bad options, bad files) become one line on stderr and
+    exit code 2; no traceback."""
+    from typer.exceptions import TyperException  # typer vendors click: its UsageError & co
+
     try:
-        app()
+        code = app(standalone_mode=False)
+    except TyperException as exc:  # bad or missing options, out-of-range values
+        ctx = getattr(exc, "ctx", None)
+        context = f"{ctx.command_path}: " if ctx is not None else ""
+        message = " ".join(exc.format_message().split())
+        if message:
+            print(f"error: {context}{message}", file=sys.stderr)
+        sys.exit(2)
+    except typer.Abort:
+        print("error: interrupted", file=sys.stderr)
+        sys.exit(130)
     except AmsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
+    except OSError as exc:  # a path that is a folder, unreadable, on a full disk, ...
+        print(f"error: {exc.filename or ''}: {exc.strerror or exc}".lstrip(": "),
+              file=sys.stderr)
+        sys.exit(2)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

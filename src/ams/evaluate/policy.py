@@ -8,7 +8,7 @@ import torch
 from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
-from ams.learn.config import TrainConfig, from_dict
+from ams.learn.config import config_from_run
 from ams.learn.rundir import RunDir
 
 
@@ -19,7 +19,7 @@ class Policy:
         rundir = RunDir(run)
         meta = rundir.read_config()
         self.kind = meta["kind"]
-        self.config = from_dict(TrainConfig, meta["train"])
+        self.config = config_from_run(meta, run)
         state = rundir.load_checkpoint()["algorithm"]
         p = self.config.ppo
         obs = TensorDict(example_obs, batch_size=[next(iter(example_obs.values())).shape[0]])

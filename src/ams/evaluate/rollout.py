@@ -29,6 +29,7 @@ def evaluation_task(task: TaskConfig, randomize: bool) -> TaskConfig:
                                     max_episode_s=1e9),
         terminations=TerminationConfig(NEVER, NEVER, NEVER, NEVER, -NEVER),
         randomization=dataclasses.replace(task.randomization, enabled=randomize),
+        assist=None,  # a training aid only
     )
     return cfg
 

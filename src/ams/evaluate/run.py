@@ -16,7 +16,7 @@ from ams.evaluate.metrics import by_split, evaluate_rollout
 from ams.evaluate.plots import error_histogram
 from ams.evaluate.policy import Policy
 from ams.evaluate.rollout import run_rollouts
-from ams.learn.config import TrainConfig, from_dict
+from ams.learn.config import config_from_run
 from ams.learn.rundir import RunDir
 from ams.motion.library import Library
 
@@ -33,7 +33,7 @@ def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | Non
         raise AmsError(f"{motions}: no clips in split {split!r}")
     clips = [library.load(n) for n in names]
     splits = [library.entries[n].split for n in names]
-    task = from_dict(TrainConfig, meta["train"]).task
+    task = config_from_run(meta, policy_run).task
     rollouts = run_rollouts(task, clips, splits,
                             lambda obs, n: Policy(policy_run, obs, n), randomize, seed=seed)
     results = [evaluate_rollout(r) for r in rollouts]

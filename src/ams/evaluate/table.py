@@ -34,9 +34,15 @@ def load_metrics(path: Path) -> dict:
     for candidate in (path / "metrics.json", path / "eval" / "metrics.json", path):
         if candidate.is_file():
             try:
-                return json.loads(candidate.read_text())
-            except json.JSONDecodeError as exc:
+                data = json.loads(candidate.read_text())
+            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
                 raise AmsError(f"{candidate}: unreadable metrics ({exc})") from None
+            groups = data.get("groups") if isinstance(data, dict) else None
+            if not (isinstance(groups, dict)
+                    and all(isinstance(v, dict) for v in groups.values())):
+                raise AmsError(f"{candidate}: not the metrics.json of `ams eval` (no groups "
+                               "of metrics)")
+            return data
     raise AmsError(f"{path}: no metrics.json (run `ams eval` first)")
 
 

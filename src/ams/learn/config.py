@@ -8,8 +8,9 @@ from dataclasses import dataclass, field
 
 from ams.errors import AmsError
 from ams.learn.adaptive_sampling import AdaptiveSamplingConfig
-from ams.learn.curriculum import TerminationCurriculum
+from ams.learn.curriculum import AssistCurriculum, TerminationCurriculum
 from ams.learn.reward_shaping import RewardShapingConfig
+from ams.learn.start_bins import StartBinsConfig
 from ams.task.config import TaskConfig, task_preset
 
 
@@ -45,12 +46,19 @@ class TrainConfig:
         default_factory=AdaptiveSamplingConfig)
     reward_shaping: RewardShapingConfig | None = field(default_factory=RewardShapingConfig)
     termination_curriculum: TerminationCurriculum | None = None
+    assist_curriculum: AssistCurriculum | None = None  # needs task.assist
+    # Failure-aware start frames within each clip (learn/start_bins.py); None: uniform.
+    start_bins: StartBinsConfig | None = field(default_factory=StartBinsConfig)
     # DAgger is supervised regression: rsl-rl Distillation's 1e-3, whatever PPO's rate is.
     distill_learning_rate: float = 1e-3
     num_envs: int = 64
     max_iterations: int = 1000
     time_limit_min: float | None = None
-    save_interval: int = 50
+    save_interval: int = 50  # iterations between checkpoints ...
+    save_interval_min: float = 5.0  # ... and at least this often in minutes
+    # Every this many iterations, the paper's success from frame 0 of every training clip
+    # (ams.evaluate.curve), logged beside the training episodes; 0: off.
+    eval_interval: int = 50
     seed: int = 0
 
 
@@ -106,6 +114,19 @@ def train_config(preset: str = "ams", budget: str = "laptop", compile: bool | No
         termination_curriculum=copy.deepcopy(spec["termination_curriculum"]),
     )
     return dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
+
+
+def config_from_run(meta: dict, where: object, key: str = "train") -> TrainConfig:
+    """The TrainConfig saved in a run's config.json; a section of the wrong shape is one
+    clear error."""
+    try:
+        cfg = from_dict(TrainConfig, meta[key])
+    except (KeyError, TypeError, AttributeError, ValueError) as exc:
+        raise AmsError(f"{where}/config.json: the {key!r} section is not a training config "
+                       f"of this version ({type(exc).__name__}: {exc})") from None
+    if not isinstance(cfg, TrainConfig):
+        raise AmsError(f"{where}/config.json: the {key!r} section is not a training config")
+    return cfg
 
 
 def to_dict(cfg: object) -> dict:

@@ -20,3 +20,15 @@ class TerminationCurriculum:
     def scale(self, iteration: int) -> float:
         progress = min(1.0, max(iteration, 0) / max(self.iterations, 1))
         return self.start_scale + (1.0 - self.start_scale) * progress
+
+
+@dataclass
+class AssistCurriculum:
+    """The pelvis assist (TaskConfig.assist) at full strength first, fading linearly to
+    nothing: a policy meets the whole clip while it cannot fall yet, then takes over the
+    balance. By iteration, so a resumed run continues it exactly."""
+
+    iterations: int = 400  # assist × 1 at iteration 0, × 0 from here on
+
+    def scale(self, iteration: int) -> float:
+        return max(0.0, 1.0 - max(iteration, 0) / max(self.iterations, 1))

@@ -33,6 +33,8 @@ def distill_cfg(cfg: TrainConfig, teacher_cfg: TrainConfig) -> dict:
 class Distiller(Trainer):
     """A Trainer whose algorithm is DAgger on a frozen teacher."""
 
+    policy_group = "student"
+
     def __init__(self, cfg: TrainConfig, teacher_cfg: TrainConfig, teacher_state: dict,
                  clips: list[Clip], out: Path):
         self.teacher_cfg = teacher_cfg

@@ -38,9 +38,14 @@ class RunDir:
         if not path.exists():
             raise AmsError(f"{self.root}: not a run folder (no {CONFIG})")
         try:
-            return json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
+            data = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise AmsError(f"{path}: unreadable run config ({exc})") from None
+        if not (isinstance(data, dict) and data.get("kind") in ("teacher", "student")
+                and isinstance(data.get("train"), dict) and isinstance(data.get("motions"), str)):
+            raise AmsError(f"{path}: not an AMS run config (needs kind teacher or student, "
+                           "motions and a train section)")
+        return data
 
     def save_checkpoint(self, state: dict, iteration: int) -> Path:
         buffer = io.BytesIO()
@@ -60,6 +65,26 @@ class RunDir:
         if not found:
             raise AmsError(f"{self.root}: no checkpoint to resume from")
         return found[-1]
+
+    def has_checkpoint(self) -> bool:
+        return (self.checkpoints / "latest.pt").exists() or any(
+            self.checkpoints.glob("model_*.pt"))
+
+    def remove_stale_temporaries(self) -> None:
+        """Temporary files of writes a kill interrupted (atomic_write's ``.name.*.tmp``)."""
+        for folder in (self.root, self.checkpoints):
+            for path in folder.glob(".*.tmp"):
+                path.unlink(missing_ok=True)
+
+    def truncate_logs(self, iteration: int) -> None:
+        """Drop log rows after ``iteration``: a resumed run writes them again."""
+        for name in ("metrics.jsonl", "sampling_history.jsonl"):
+            path = self.root / name
+            if not path.exists():
+                continue
+            kept = [line for line in path.read_text().splitlines(keepends=True)
+                    if line.strip() and _row_iteration(line) <= iteration]
+            write_text_atomic(path, "".join(kept))
 
     def load_checkpoint(self, path: Path | None = None) -> dict:
         """Tensors and plain containers only (``weights_only``): a crafted file cannot run
@@ -93,3 +118,10 @@ class RunDir:
     def append_line(self, name: str, row: dict) -> None:
         with open(self.root / name, "a") as handle:
             handle.write(json.dumps(row) + "\n")
+
+
+def _row_iteration(line: str) -> float:
+    try:
+        return float(json.loads(line).get("iteration", float("inf")))
+    except (json.JSONDecodeError, AttributeError, TypeError, ValueError):
+        return float("inf")  # a torn last line of a killed run

@@ -6,7 +6,7 @@ import dataclasses
 from pathlib import Path
 
 from ams.errors import AmsError
-from ams.learn.config import TrainConfig, from_dict, to_dict, train_config
+from ams.learn.config import TrainConfig, config_from_run, to_dict, train_config
 from ams.learn.distill import Distiller
 from ams.learn.rundir import RunDir
 from ams.learn.train import Trainer, load_library_clips
@@ -39,10 +39,11 @@ def new_student(teacher_run: Path, out: Path, motions: Path | None = None,
         raise AmsError(f"{teacher_run}: not a teacher run")
     if (out / "config.json").exists():
         raise AmsError(f"{out} already holds a run; use --resume {out} to continue it")
-    teacher_cfg = from_dict(TrainConfig, meta["train"])
+    teacher_cfg = config_from_run(meta, teacher_run)
     motions = motions or Path(meta["motions"])
     # DAgger labels states under the task's own terminations: no curriculum for the student.
-    cfg = dataclasses.replace(teacher_cfg, termination_curriculum=None,
+    cfg = dataclasses.replace(teacher_cfg, termination_curriculum=None, assist_curriculum=None,
+                              task=dataclasses.replace(teacher_cfg.task, assist=None),
                               **{k: v for k, v in overrides.items() if v is not None})
     state = teacher.load_checkpoint()
     student = Distiller(cfg, teacher_cfg, state, load_library_clips(motions), out)
@@ -57,14 +58,18 @@ def resume(run_path: Path, max_iterations: int | None = None,
     """Continue a teacher or student run exactly where its last checkpoint left it."""
     run = RunDir(run_path)
     meta = run.read_config()
-    cfg = _limits(from_dict(TrainConfig, meta["train"]), max_iterations, time_limit)
+    cfg = _limits(config_from_run(meta, run_path), max_iterations, time_limit)
     clips = load_library_clips(Path(meta["motions"]))
-    state = run.load_checkpoint()
+    run.remove_stale_temporaries()
+    # A run killed before its first checkpoint starts again from iteration 0, same config.
+    state = run.load_checkpoint() if run.has_checkpoint() else None
     if meta["kind"] == "student":
-        teacher_cfg = from_dict(TrainConfig, meta["teacher_train"])
+        teacher_cfg = config_from_run(meta, run_path, "teacher_train")
         trainer: Trainer = Distiller(cfg, teacher_cfg, RunDir(meta["teacher_run"])
                                      .load_checkpoint(), clips, run_path)
     else:
         trainer = Trainer(cfg, clips, run_path)
-    trainer.load_state_dict(state)
+    if state is not None:
+        trainer.load_state_dict(state)
+    run.truncate_logs(trainer.iteration)  # rows of iterations that will be run again
     return trainer

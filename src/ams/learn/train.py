@@ -7,10 +7,12 @@ import contextlib
 import io
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
 from rsl_rl.algorithms import PPO
+from tensordict import TensorDict
 from torch.utils.tensorboard import SummaryWriter
 
 from ams.errors import AmsError
@@ -18,19 +20,32 @@ from ams.learn.adaptive_sampling import MotionOutcomes, update_probabilities
 from ams.learn.config import TrainConfig, to_dict
 from ams.learn.reward_shaping import ErrorTable, update_sigma
 from ams.learn.rundir import RunDir
+from ams.learn.start_bins import StartBins
 from ams.learn.vecenv import RslEnv
 from ams.motion.clip import Clip
 from ams.motion.library import Library
+from ams.motion.validate import check_clip
 from ams.robot import load_robot
 from ams.task.env import TrackingEnv
 
 
 def load_library_clips(path: Path, splits: tuple[str, ...] = ("train",)) -> list[Clip]:
+    """The split's clips, each verified first (file, sha256, then every rule of
+    ``ams motion check``): a run never starts on a clip the checks would refuse."""
     library = Library.open(path)
     names = sorted(n for n, e in library.entries.items() if e.split in splits)
     if not names:
         raise AmsError(f"{path}: no clips in split(s) {', '.join(splits)}")
-    return [library.load(n) for n in names]
+    clips = []
+    for name in names:
+        problems = library.verify_entry(library.entries[name])
+        clip = None if problems else library.load(name)
+        problems = problems or check_clip(clip)
+        if problems:
+            raise AmsError(f"{path}: clip {name!r} is invalid: {problems[0]} "
+                           f"(see ams motion check {path})")
+        clips.append(clip)
+    return clips
 
 
 def ppo_cfg(cfg: TrainConfig) -> dict:
@@ -59,8 +74,11 @@ def ppo_cfg(cfg: TrainConfig) -> dict:
 class Trainer:
     """Owns the environment, the algorithm and the adaptive state of one run."""
 
+    policy_group = "teacher"  # the observation group its deployable policy reads
+
     def __init__(self, cfg: TrainConfig, clips: list[Clip], out: Path):
         self.cfg = cfg
+        self.clips = clips
         self.run = RunDir(out)
         torch.manual_seed(cfg.seed)
         robot = load_robot(cfg.task.robot)
@@ -74,6 +92,11 @@ class Trainer:
         self.error_widths = [v.shape[1] for v in self.env.sigma.values()]
         self.sigma_defaults = {t.name: float(t.sigma) for t in self.env.terms
                                if t.sigma is not None}
+        self.start_bins = StartBins(self.env.bank.lengths, 1.0 / self.env.step_dt,
+                                    cfg.start_bins) if cfg.start_bins else None
+        if self.start_bins:
+            self.env.start_bin_frames = self.start_bins.bin_frames
+            self.env.start_probs = self.start_bins.probabilities()
         self.motion_names = self.env.bank.names
 
     def build_algorithm(self):
@@ -89,6 +112,9 @@ class Trainer:
             "outcomes": self.outcomes.state_dict(), "errors": self.errors.state_dict(),
             "motion_names": self.motion_names, "env_generator": self.env.generator.get_state(),
             "torch_rng": torch.get_rng_state(), "config": to_dict(self.cfg),
+            "start_bins": self.start_bins.state_dict() if self.start_bins else None,
+            # The robots mid-episode and the observations the next rollout starts from.
+            "env": self.env.state_dict(), "observations": dict(self.venv._obs),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -107,6 +133,22 @@ class Trainer:
         self.errors.load_state_dict(state["errors"])
         self.env.generator.set_state(state["env_generator"])
         torch.set_rng_state(state["torch_rng"])
+        if self.start_bins and state.get("start_bins"):
+            self.start_bins.load_state_dict(state["start_bins"])
+        if "env" in state:
+            self.env.load_state_dict(state["env"])
+            self.venv._obs = {k: v.clone() for k, v in state["observations"].items()}
+
+    def eval_policy(self) -> Callable[[dict[str, torch.Tensor]], torch.Tensor]:
+        """The current policy, deterministic (its mean action), for evaluation rollouts."""
+        model = self.alg.get_policy()
+        group = self.policy_group
+
+        @torch.no_grad()
+        def act(obs: dict[str, torch.Tensor]) -> torch.Tensor:
+            return model(TensorDict({group: obs[group]}, batch_size=[obs[group].shape[0]]))
+
+        return act
 
     def save(self) -> Path:
         return self.run.save_checkpoint(self.state_dict(), self.iteration)
@@ -132,6 +174,8 @@ class Trainer:
         logs["Adaptive/sampling_entropy"] = float(-(p * p.clamp(min=1e-12).log()).sum()
                                                   / math.log(max(len(p), 2)))
         logs["Adaptive/sampling_max_prob"] = float(p.max())
+        if self.start_bins:
+            logs["Adaptive/start_bins_entropy"] = self.start_bins.entropy()
         for name, table in self.env.sigma.items():
             logs[f"Sigma/{name}_mean"] = float(table.mean())
             logs[f"Sigma/{name}_min"] = float(table.min())
@@ -144,6 +188,8 @@ class Trainer:
         curriculum = self.cfg.termination_curriculum
         if curriculum:
             self.env.termination_scale.fill_(curriculum.scale(self.iteration))
+        if self.cfg.assist_curriculum:
+            self.env.assist_scale.fill_(self.cfg.assist_curriculum.scale(self.iteration))
         obs = self.venv.get_observations()
         steps = self.cfg.ppo.num_steps_per_env
         motions, errors, term_means = [], [], []
@@ -169,6 +215,12 @@ class Trainer:
         self.env.episode_records.clear()
         for rec in finished:
             self.outcomes.add(rec.motion, rec.failed, rec.mean_error, rec.max_error)
+        if self.start_bins:
+            failed = [r for r in finished if r.failed]
+            self.start_bins.record(torch.tensor([r.motion for r in failed], dtype=torch.long),
+                                   torch.tensor([r.end_frame for r in failed], dtype=torch.long))
+            self.start_bins.update()
+            self.env.start_probs = self.start_bins.probabilities()
         self.iteration += 1
         logs = {f"Loss/{k}": float(v) for k, v in losses.items()}
         logs.update({f"Reward/{k}": v / steps for k, v in term_sums.items()})
@@ -183,31 +235,39 @@ class Trainer:
         logs["Perf/collect_s"] = collect
         logs["Policy/learning_rate"] = float(self.alg.learning_rate)
         logs["Curriculum/termination_scale"] = float(self.env.termination_scale)
+        if self.cfg.task.assist:
+            logs["Curriculum/assist_scale"] = float(self.env.assist_scale)
         if self.alg.get_policy().distribution is not None:
             logs["Policy/action_std"] = float(self.alg.get_policy().output_std.detach().mean())
         logs.update(self._adapt())
         return logs
 
-    def train(self, progress=None) -> str:
+    def train(self, progress=None, evaluate: Callable[[Callable], dict] | None = None) -> str:
         """Run until max_iterations or the time limit; Ctrl-C saves and stops cleanly.
-        Returns why it stopped."""
+        ``evaluate`` (ams.evaluate.curve) scores the deterministic policy from frame 0 of
+        every clip each ``eval_interval`` iterations. Returns why it stopped."""
         cfg = self.cfg
         writer = SummaryWriter(str(self.run.tensorboard), purge_step=self.iteration)
         deadline = time.monotonic() + cfg.time_limit_min * 60 if cfg.time_limit_min else None
         reason = "max_iterations"
+        last_save = time.monotonic()
         try:
             while self.iteration < cfg.max_iterations:
                 if deadline and time.monotonic() > deadline:
                     reason = "time_limit"
                     break
                 logs = self.iterate()
+                if evaluate and cfg.eval_interval and self.iteration % cfg.eval_interval == 0:
+                    logs.update(evaluate(self.eval_policy()))
                 for key, value in logs.items():
                     writer.add_scalar(key, value, self.iteration)
                 self.run.append_metrics({"iteration": self.iteration, **logs})
                 if progress:
                     progress(self.iteration, logs)
-                if self.iteration % cfg.save_interval == 0:
+                if self.iteration % cfg.save_interval == 0 or (
+                        time.monotonic() - last_save > 60 * cfg.save_interval_min):
                     self.save()
+                    last_save = time.monotonic()
         except KeyboardInterrupt:
             reason = "interrupted"
         finally:

@@ -60,8 +60,25 @@ def _array(data: dict, key: str, origin: str, ndim: int) -> np.ndarray:
     return value
 
 
-def _scalar(value: object) -> float:
-    return float(np.asarray(value).reshape(-1)[0])
+def _scalar(value: object, what: str = "fps") -> float:
+    """One finite positive number from a file's field, or a ClipError saying what it was."""
+    try:
+        items = np.asarray(value).reshape(-1)
+        number = float(items[0]) if items.size == 1 else float("nan")
+    except (TypeError, ValueError):
+        number = float("nan")
+    if not (np.isfinite(number) and number > 0):
+        raise ClipError(f"{what} must be one positive number, got {value!r}")
+    return number
+
+
+def _field_fps(data, default: float, origin: object) -> float:
+    if "fps" not in data:
+        return default
+    try:
+        return _scalar(data["fps"])
+    except ClipError as exc:
+        raise ClipError(f"{origin}: {exc}") from None
 
 
 def _support_foot(value: object) -> str | None:
@@ -87,7 +104,7 @@ def _from_npz(path: Path) -> list[RawMotion]:
     except Exception as exc:
         raise ClipError(f"{path}: not a readable npz ({type(exc).__name__}: {exc})") from None
     joint_pos = _array(data, "joint_pos", origin, 2)
-    fps = _scalar(data["fps"]) if "fps" in data else DEFAULT_FPS
+    fps = _field_fps(data, DEFAULT_FPS, path)
     names = [str(n) for n in data["joint_names"]] if "joint_names" in data else None
     extra = joint_pos.shape[1] - (len(names) if names else 0)
     if names is not None and extra == 7:  # holosoma: [root xyz, root wxyz, joints]
@@ -131,7 +148,7 @@ def _from_pickle_dict(name: str, data: dict, origin: str) -> RawMotion:
                         "(root_trans_offset, root_rot, dof) or GMR (root_pos, root_rot, dof_pos)")
     if root_rot.shape[-1] != 4:
         raise ClipError(f"{origin}: root_rot must be (T, 4) xyzw, got {root_rot.shape}")
-    fps = _scalar(data["fps"]) if "fps" in data else 30.0
+    fps = _field_fps(data, 30.0, origin)
     names = _default_joint_names(dof.shape[1], origin)
     return RawMotion(name, fps, names, dof, root_pos, quat.xyzw_to_wxyz(root_rot), origin,
                      source=source, support_foot=support)

@@ -3,8 +3,12 @@ sha256). Every write is atomic; importing the same files twice changes nothing."
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
+import math
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -13,6 +17,7 @@ from ams.errors import AmsError
 from ams.motion.clip import Clip, load_clip
 
 MANIFEST = "manifest.json"
+LOCK = ".lock"
 SPLITS = ("train", "test", "ood")
 MANIFEST_VERSION = 1
 
@@ -34,19 +39,59 @@ class Entry:
         return self.frames / self.fps
 
 
+def _entry_problem(entry: Entry) -> str | None:
+    """Why a manifest entry cannot be trusted (a file outside the library, bad numbers)."""
+    file = Path(str(entry.file))
+    if file.is_absolute() or len(file.parts) != 1 or file.name in ("", ".", ".."):
+        return f"file {entry.file!r} is not a file inside the library"
+    if not isinstance(entry.frames, int) or isinstance(entry.frames, bool) or entry.frames < 2:
+        return f"frames must be a whole number ≥ 2, got {entry.frames!r}"
+    if not isinstance(entry.fps, int | float) or not math.isfinite(entry.fps) or entry.fps <= 0:
+        return f"fps must be a positive number, got {entry.fps!r}"
+    if entry.split not in SPLITS:
+        return f"split must be one of {', '.join(SPLITS)}, got {entry.split!r}"
+    return None
+
+
 class Library:
-    """A folder of clips with its manifest, loaded and saved as a whole."""
+    """A folder of clips with its manifest. Writers (import, synth, retarget) may run at
+    once: ``save`` takes the library's lock, re-reads the manifest and merges in only the
+    entries this writer added, so no writer's clips are lost."""
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
-        self.entries: dict[str, Entry] = {}
+        if self.root.exists() and not self.root.is_dir():
+            raise AmsError(f"{self.root}: is a file, not a library folder")
+        self.entries: dict[str, Entry] = self._read_manifest()
+        self._changed: set[str] = set()
+
+    def _read_manifest(self) -> dict[str, Entry]:
         manifest = self.root / MANIFEST
-        if manifest.exists():
+        if not manifest.exists():
+            return {}
+        if not manifest.is_file():
+            raise AmsError(f"{manifest}: not a file")
+        try:
+            data = json.loads(manifest.read_text())
+            entries = {e["name"]: Entry(**e) for e in data["clips"]}
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError,
+                AttributeError) as exc:
+            raise AmsError(f"{manifest}: not a valid library manifest ({exc})") from None
+        for entry in entries.values():
+            problem = _entry_problem(entry)
+            if problem:
+                raise AmsError(f"{manifest}: clip {entry.name!r}: {problem}")
+        return entries
+
+    @contextlib.contextmanager
+    def _locked(self) -> Iterator[None]:
+        self.root.mkdir(parents=True, exist_ok=True)
+        with open(self.root / LOCK, "a") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX)
             try:
-                data = json.loads(manifest.read_text())
-                self.entries = {e["name"]: Entry(**e) for e in data["clips"]}
-            except (json.JSONDecodeError, KeyError, TypeError) as exc:
-                raise AmsError(f"{manifest}: not a valid library manifest ({exc})") from None
+                yield
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
 
     @classmethod
     def open(cls, root: str | Path) -> Library:
@@ -57,6 +102,11 @@ class Library:
 
     def path(self, name: str) -> Path:
         return self.root / self.entries[name].file
+
+    def unlisted_files(self) -> list[str]:
+        """Clip files in the folder that the manifest does not list."""
+        listed = {e.file for e in self.entries.values()}
+        return sorted(p.name for p in self.root.glob("*.npz") if p.name not in listed)
 
     def add(self, clip: Clip, split: str = "train") -> tuple[Entry, bool]:
         """Store ``clip``; returns its entry and whether anything changed on disk."""
@@ -71,12 +121,19 @@ class Library:
         with atomic_write(self.root / entry.file) as handle:
             handle.write(payload)
         self.entries[clip.name] = entry
+        self._changed.add(clip.name)
         return entry, True
 
     def save(self) -> None:
-        data = {"version": MANIFEST_VERSION,
-                "clips": [asdict(e) for e in sorted(self.entries.values(), key=lambda e: e.name)]}
-        write_text_atomic(self.root / MANIFEST, json.dumps(data, indent=1) + "\n")
+        """Merge this writer's entries into the manifest on disk, under the lock."""
+        with self._locked():
+            merged = self._read_manifest()
+            merged.update({name: self.entries[name] for name in self._changed})
+            data = {"version": MANIFEST_VERSION,
+                    "clips": [asdict(e) for e in sorted(merged.values(), key=lambda e: e.name)]}
+            write_text_atomic(self.root / MANIFEST, json.dumps(data, indent=1) + "\n")
+        self.entries = merged
+        self._changed.clear()
 
     def load(self, name: str) -> Clip:
         return load_clip(self.path(name))

@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from ams.robot import Robot
+from ams.robot.dynamics import dynamic_report
 
 
 @dataclass(frozen=True)
@@ -36,6 +37,16 @@ class Rules:
     tracking_m: float = 0.10  # hands and soles
     margin_frames: int = 2
     min_keep_s: float = 1.0
+    # Balance: with a foot down, the centre of pressure that the motion's ground wrench
+    # needs (inverse dynamics, ams.robot.dynamics) this far outside the soles in contact,
+    # for longer than a jump's take-off or landing lasts (CMU 01_01: up to 0.28 s), means
+    # leaning on something, climbing or being held. Flights are the airborne rule's.
+    cop_excursion_m: float = 0.05
+    cop_hold_s: float = 0.5
+    # A kept clip starts on a frame with a foot on the floor and a moderate root velocity,
+    # so that reference state initialisation does not drop the robot mid-fall.
+    start_speed_m_s: float = 1.5  # horizontal
+    start_sink_m_s: float = 0.3  # downwards
 
 
 @dataclass
@@ -49,6 +60,10 @@ class Measures:
     pelvis_z: np.ndarray
     self_depth: np.ndarray  # (T,) deepest new self-contact
     ee_error: np.ndarray  # (T, 4) left/right wrist, left/right sole
+    # (T,) required CoP outside the soles labelled in contact (inf: ground force needed
+    # with no foot down; NaN: the motion needs no ground force), and the root's velocity.
+    cop_excursion: np.ndarray | None = None
+    root_vel: np.ndarray | None = None  # (T, 3)
 
 
 @dataclass
@@ -109,8 +124,10 @@ def _long_runs(mask: np.ndarray, frames: int) -> np.ndarray:
 
 
 def measure(robot: Robot, model: mujoco.MjModel, qpos: np.ndarray,
-            ee_targets: np.ndarray) -> Measures:
-    """Kinematics of every frame on ``model`` (the robot scene with the IK's wrist sites)."""
+            ee_targets: np.ndarray, contacts: np.ndarray | None = None,
+            fps: float | None = None) -> Measures:
+    """Kinematics of every frame on ``model`` (the robot scene with the IK's wrist sites);
+    with ``contacts`` and ``fps`` also the balance the motion needs (the robot's own model)."""
     data = mujoco.MjData(model)
     geoms = [g for g in range(model.ngeom) if model.geom(g).name.endswith("_collision")]
     foot = np.array([model.geom(g).name.split("_")[1].startswith("foot") for g in geoms])
@@ -144,6 +161,11 @@ def measure(robot: Robot, model: mujoco.MjModel, qpos: np.ndarray,
                   if floor not in data.contact[i].geom
                   and tuple(sorted(data.contact[i].geom)) not in base_pairs]
         out.self_depth[t] = max(depths, default=0.0)
+    if contacts is not None and fps is not None and frames > 2:
+        report = dynamic_report(robot, qpos[:, :3], qpos[:, 3:7], qpos[:, robot.qpos_adr],
+                                contacts, fps)
+        out.cop_excursion = report.excursion_m
+        out.root_vel = np.gradient(qpos[:, :3], 1.0 / fps, axis=0)
     return out
 
 
@@ -181,6 +203,11 @@ def evaluate(robot: Robot, joint_pos: np.ndarray, joint_vel: np.ndarray, contact
         "self_penetration": m.self_depth > rules.self_penetration_m,
         "tracking_error": (m.ee_error > rules.tracking_m).any(axis=1),
     }
+    if m.cop_excursion is not None:
+        down = contacts.any(axis=1)
+        unsupported = down & (np.nan_to_num(m.cop_excursion, nan=0.0) > rules.cop_excursion_m)
+        checks["unsupported_balance"] = _long_runs(unsupported,
+                                                   int(round(rules.cop_hold_s * fps)))
     fired = {name: spans(mask) for name, mask in checks.items() if mask.any()}
     bad = np.zeros(len(joint_pos), dtype=bool)
     for mask in checks.values():
@@ -190,5 +217,24 @@ def evaluate(robot: Robot, joint_pos: np.ndarray, joint_vel: np.ndarray, contact
         grown[shift:] |= bad[:-shift]
         grown[:-shift] |= bad[shift:]
     shortest = max(rules.min_keep_s * fps, 2)
-    kept = [(a, b) for a, b in spans(~grown) if b - a >= shortest]
+    startable = _startable(contacts, m, rules)
+    kept, late = [], np.zeros(len(joint_pos), dtype=bool)
+    for a, b in spans(~grown):
+        first = a + int(np.argmax(startable[a:b])) if startable[a:b].any() else b
+        late[a:first] = True
+        if b - first >= shortest:
+            kept.append((first, b))
+    if late.any():
+        fired["unsupported_start"] = spans(late)
     return Report(len(joint_pos), kept, fired)
+
+
+def _startable(contacts: np.ndarray, m: Measures, rules: Rules) -> np.ndarray:
+    """Frames a clip may start on: a foot labelled down and on the floor, the root neither
+    fast nor sinking."""
+    down = (contacts & (m.sole_z <= rules.contact_float_m)).any(axis=1)
+    if m.root_vel is None:
+        return down
+    calm = (np.linalg.norm(m.root_vel[:, :2], axis=1) <= rules.start_speed_m_s) & (
+        m.root_vel[:, 2] >= -rules.start_sink_m_s)
+    return down & calm

@@ -91,7 +91,7 @@ def retarget_points(name: str, origin: str, points: np.ndarray, src_fps: float,
     joint_vel = np.gradient(joint_pos, 1.0 / fps, axis=0)
     ee = np.concatenate([targets.points[:, [K["left_wrist"], K["right_wrist"]]],
                          targets.foot_pos], axis=1)
-    measures = measure(robot, ik.model, qpos, ee)
+    measures = measure(robot, ik.model, qpos, ee, targets.contacts, fps)
     report = evaluate(robot, joint_pos, joint_vel, targets.contacts, measures, fps, rules)
     clips = [clip_from_joints(robot, name=segment_name(name, k, len(report.segments)),
                               fps=fps, root_pos=qpos[a:b, :3], root_quat=qpos[a:b, 3:7],

@@ -110,16 +110,22 @@ def run_jobs(jobs: list[Job], out: Path, workers: int = 1, split: str = "train",
     """Retarget ``jobs`` into the library at ``out``; return the report rows by source."""
     todo, rows = pending_jobs(jobs, out)
     library = Library(out)
+    # Until one source of this run succeeds nothing is written: a run whose every source
+    # fails leaves the output folder as it was (errors are retried on the next run anyway).
+    wrote = False
     for summary, clips, messages in _results(todo, workers):
         for clip in clips:
             library.add(clip, split)
         if clips:
             library.save()
         rows[summary["source"]] = summary
-        write_text_atomic(out / REPORT, json.dumps({"clips": list(rows.values())}, indent=1))
+        wrote = wrote or summary["status"] != "error"
+        if wrote:
+            write_text_atomic(out / REPORT, json.dumps({"clips": list(rows.values())},
+                                                       indent=1))
         if on_done:
             on_done(summary, messages)
-    if not (out / "manifest.json").exists():
+    if wrote and not (out / "manifest.json").exists():
         library.save()
     return rows
 

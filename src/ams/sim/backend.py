@@ -52,11 +52,20 @@ class SimBackend(Protocol):
     def step(self) -> None:
         """Advance every environment by one policy period."""
 
+    def set_root_wrench(self, wrench: np.ndarray) -> None:
+        """World force and torque (N, 6) on the root body, held over the next steps."""
+
     def add_root_velocity(self, env_ids: np.ndarray, delta: np.ndarray) -> None:
         """Push: add (n, 6) [linear world, angular body] to the root velocity."""
 
     def set_model_params(self, env_ids: np.ndarray, params: ModelParams) -> None:
         """Apply randomised physical parameters to the given environments."""
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """The complete simulator state (tensors), for an exact resume."""
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        """Restore ``state_dict``'s state; the buffers behind ``raw`` are updated in place."""
 
     # The backend's state buffers as tensors, fixed objects updated in place by ``step`` and
     # ``reset``; ``state_from`` turns them into a SimState with torch maths only, so that

@@ -181,6 +181,11 @@ class MujocoCpuBackend:
                 mujoco.mj_rnePostConstraint(model, data)
         self._copy_out(env_ids)
 
+    def set_root_wrench(self, wrench: np.ndarray) -> None:
+        """World force and torque (N, 6) on the root body, held until changed."""
+        for env, data in enumerate(self.datas):
+            data.xfrc_applied[1] = wrench[env]
+
     def add_root_velocity(self, env_ids: np.ndarray, delta: np.ndarray) -> None:
         for row, env in enumerate(np.asarray(env_ids)):
             self.datas[env].qvel[:6] += delta[row]
@@ -197,6 +202,27 @@ class MujocoCpuBackend:
             model.actuator_gainprm[:, 0] = self._base_gain * params.kp_scale[row]
             model.actuator_biasprm[:, 1] = self._base_bias[:, 1] * params.kp_scale[row]
             model.actuator_biasprm[:, 2] = self._base_bias[:, 2] * params.kd_scale[row]
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Every robot's full integration state (incl. the solver's warm start) and the
+        task-facing buffers as they are: restoring both continues the run bit for bit."""
+        states = np.zeros((self.num_envs, self._state_size))
+        for env, data in enumerate(self.datas):
+            mujoco.mj_getState(self.models[env], data, states[env], self._state_spec)
+        out = {"integration": torch.from_numpy(states), "ctrl": torch.from_numpy(self.ctrl.copy())}
+        out.update({f"buffer{i}": torch.from_numpy(b.copy()) for i, b in enumerate(self._buffers)})
+        return out
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        states = state["integration"].numpy()
+        if states.shape != (self.num_envs, self._state_size):
+            raise ValueError(f"simulator state of shape {tuple(states.shape)}, expected "
+                             f"{(self.num_envs, self._state_size)}")
+        for env, data in enumerate(self.datas):
+            mujoco.mj_setState(self.models[env], data, states[env], self._state_spec)
+        self.ctrl[:] = state["ctrl"].numpy()
+        for i, buffer in enumerate(self._buffers):  # in place: the torch views stay valid
+            buffer[:] = state[f"buffer{i}"].numpy()
 
     @property
     def state(self) -> SimState:

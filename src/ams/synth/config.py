@@ -6,6 +6,7 @@ Weights multiply squared errors (cost = Σ w·‖e‖²), as in the public gener
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -105,7 +106,8 @@ def layout_config(fps: float | None = None, segment_s: float | None = None,
     fps = base.fps if fps is None else fps
     segment_s = base.frames / base.fps if segment_s is None else segment_s
     hold_s = base.hold_frames / base.fps if hold_s is None else hold_s
-    if not (fps > 0 and segment_s > 0 and hold_s >= 0):
+    if not (math.isfinite(fps) and fps > 0 and math.isfinite(segment_s) and segment_s > 0
+            and math.isfinite(hold_s) and hold_s >= 0):
         raise AmsError("--fps and --segment-s must be positive and --hold-s ≥ 0")
     frames = round(segment_s * fps)
     if frames < 6:

@@ -188,7 +188,7 @@ def _outcomes(robot: str, cfg: SynthConfig, seed: int, start: int, workers: int
 def run_synth(out: Path, count: int, robot: str = "g1_23dof", seed: int = 0, workers: int = 1,
               cfg: SynthConfig | None = None,
               on_outcome: Callable[[Outcome, RunSummary], None] | None = None,
-              save_every: int = 20, split: str = "train") -> RunSummary:
+              save_every: int = 1, split: str = "train") -> RunSummary:
     """Fill library ``out`` up to ``count`` accepted clips of (robot, seed)."""
     if count < 0:
         raise AmsError(f"--count must be ≥ 0, got {count}")

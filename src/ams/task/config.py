@@ -107,6 +107,18 @@ HUB_TERMS: tuple[RewardTerm, ...] = (
 
 
 @dataclass
+class AssistConfig:
+    """A spring-damper on the pelvis towards the reference root (a training aid that a
+    curriculum fades out; evaluation never has it). Gains per unit mass / inertia: 1/s²
+    and 1/s, scaled by the robot's mass and a nominal 0.25 m radius of gyration."""
+
+    position_gain: float = 100.0  # ω = 10 rad/s
+    position_damping: float = 20.0  # ζ = 1
+    rotation_gain: float = 100.0
+    rotation_damping: float = 20.0
+
+
+@dataclass
 class TaskConfig:
     preset: str = "ams"
     robot: str = "g1_23dof"
@@ -116,6 +128,7 @@ class TaskConfig:
     observations: ObservationConfig = field(default_factory=ObservationConfig)
     terminations: TerminationConfig = field(default_factory=TerminationConfig)
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+    assist: AssistConfig | None = None  # off unless a training budget turns it on
     decimation: int = 4
     threads: int | None = None
     # Fuse the per-step torch maths with torch.compile (inductor, C++ on CPU): about 4× less

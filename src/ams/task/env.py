@@ -15,6 +15,7 @@ import torch
 from ams.errors import AmsError
 from ams.motion.clip import Clip
 from ams.robot import Robot
+from ams.robot.dynamics import GRAVITY
 from ams.robot.support import sole
 from ams.sim import MujocoCpuBackend
 from ams.sim.backend import SimBackend
@@ -54,6 +55,7 @@ class EpisodeRecord:
     mean_error: float  # mean body position error over the episode, m
     max_error: float
     frames: int
+    end_frame: int = 0  # the clip frame it ended on (where it failed, if it failed)
 
 
 @dataclass
@@ -102,7 +104,7 @@ class TrackingEnv:
         half = 0.5 * (robot.joint_limits[:, 1] - robot.joint_limits[:, 0]) * SOFT_LIMIT_FACTOR
         self.soft_limits = torch.tensor(np.stack([mid - half, mid + half], 1),
                                         dtype=torch.float32)
-        self.weight_n = float(robot.mass_kg * 9.81)
+        self.weight_n = float(robot.mass_kg * GRAVITY)
         masks = self._body_groups()
         # Group means for the error functions; each tracking term's group shares f_g.
         self.groups = {k: m / m.sum(dim=1, keepdim=True) for k, m in masks.items()}
@@ -115,6 +117,10 @@ class TrackingEnv:
         self.sigma = {t.name: torch.full((self.num_motions, len(self.shares[t.name])),
                                          float(t.sigma)) for t in tracking}
         self.sampling_probs = torch.full((self.num_motions,), 1.0 / self.num_motions)
+        # Start frames within a clip: bins of start_bin_frames drawn by start_probs (M, B);
+        # one bin spanning every clip is uniform (learn/start_bins.py makes them adaptive).
+        self.start_bin_frames = int(self.bank.lengths.max())
+        self.start_probs = torch.ones(self.num_motions, 1)
         self.randomizer = Randomizer(cfg.randomization, num_envs, len(robot.body_names),
                                      robot.num_dof, robot.body_index("torso_link"), seed)
         n, j = num_envs, robot.num_dof
@@ -134,6 +140,8 @@ class TrackingEnv:
         # Widens the tracking terminations (a training curriculum sets it; evaluation and
         # the paper's rules use 1). A tensor, so that changing it never recompiles.
         self.termination_scale = torch.ones(())
+        # Strength of the pelvis assist (TaskConfig.assist), set by a training curriculum.
+        self.assist_scale = torch.ones(())
         # Put each step's StepContext (pre-reset state) in ``info.context``: evaluation
         # reads it; training does not need it.
         self.keep_context = False
@@ -155,6 +163,7 @@ class TrackingEnv:
         self._evaluate = wrap(kernels.evaluate)
         self._observe_kernel = wrap(kernels.observe)
         self._restart = wrap(kernels.restart)
+        self._assist = wrap(kernels.assist_wrench) if cfg.assist else None
         self.reset()
 
     # -- set-up helpers ------------------------------------------------------------------
@@ -189,8 +198,9 @@ class TrackingEnv:
         for the compiled maths); returns the mask of reset environments."""
         motion = torch.multinomial(self.sampling_probs, self.num_envs, replacement=True,
                                    generator=self.generator)
-        frame = self.bank.start_frame(motion, torch.rand(self.num_envs,
-                                                         generator=self.generator))
+        u = torch.rand(2, self.num_envs, generator=self.generator)
+        frame = self.bank.start_frame(motion, u[0], u[1], self.start_probs,
+                                      self.start_bin_frames)
         return self._start(ids, motion, frame)
 
     def reset_to(self, ids: torch.Tensor, motion: torch.Tensor, frame: torch.Tensor
@@ -235,6 +245,10 @@ class TrackingEnv:
             self.randomizer.joint_offset, self.motion, self.frame)
         self.last_actions, self.actions = self.actions, clipped
         self.backend.set_targets(targets)
+        if self._assist is not None:
+            self.backend.set_root_wrench(self._assist(
+                self.spec, self.backend.raw, self.motion, self.frame,
+                self.assist_scale).numpy())
         if self.randomizer.enabled:
             due, delta = self.randomizer.pushes(self.episode_step.numpy() * self.step_dt)
             if len(due):
@@ -242,11 +256,12 @@ class TrackingEnv:
         self.backend.step()
         proposal = torch.multinomial(self.sampling_probs, self.num_envs, replacement=True,
                                      generator=self.generator)
-        draws = torch.rand(self.num_envs, 3 + self.num_actions, generator=self.generator)
+        draws = torch.rand(self.num_envs, 4 + self.num_actions, generator=self.generator)
         out = self._evaluate(
             self.spec, self.backend.raw, self.motion, self.frame, self.episode_step,
             self.actions, self.last_actions, self.action_queue, self.sigma,
-            self.termination_scale, self.error_sum, self.error_max, proposal, draws,
+            self.termination_scale, self.error_sum, self.error_max, proposal,
+            self.start_probs, self.start_bin_frames, draws,
             self.keep_context)
         info = self.info
         info.terms, info.errors, info.terminations = out.terms, out.errors, out.rules
@@ -258,10 +273,11 @@ class TrackingEnv:
         self.episode_step = out.episode_step
         done_ids = torch.nonzero(out.dones).flatten()
         if len(done_ids):
-            for motion, failed, error_sum, error_max, steps in out.finished[done_ids].tolist():
+            for motion, failed, error_sum, error_max, steps, end in \
+                    out.finished[done_ids].tolist():
                 self.episode_records.append(EpisodeRecord(
                     int(motion), bool(failed), error_sum / max(steps, 1), error_max,
-                    int(steps)))
+                    int(steps), int(end)))
             self._reset_simulation(done_ids.numpy(), qpos, qvel)
         return self._observe(out.dones), out.rewards, out.dones, info
 
@@ -277,6 +293,27 @@ class TrackingEnv:
         total, self.info.terms, self.info.errors = kernels.rewards(
             self.spec, ctx, terminated, self.sigma, self.motion)
         return total
+
+    # -- exact resume ---------------------------------------------------------------------
+    _EPISODE_FIELDS = ("motion", "frame", "episode_step", "actions", "last_actions",
+                       "action_queue", "history", "error_sum", "error_max", "start_probs",
+                       "sampling_probs", "termination_scale", "assist_scale")
+
+    def state_dict(self) -> dict:
+        """Everything a step reads that is not config: robots mid-episode, episode buffers,
+        random generators, the randomisation drawn. A run resumed from it continues exactly."""
+        return {"backend": self.backend.state_dict(), "randomizer": self.randomizer.state_dict(),
+                "generator": self.generator.get_state(),
+                **{k: getattr(self, k).clone() for k in self._EPISODE_FIELDS}}
+
+    def load_state_dict(self, state: dict) -> None:
+        for key in self._EPISODE_FIELDS:
+            setattr(self, key, state[key].clone())
+        self.generator.set_state(state["generator"])
+        self.randomizer.load_state_dict(state["randomizer"])
+        if self.randomizer.enabled:
+            self.backend.set_model_params(np.arange(self.num_envs), self.randomizer.params)
+        self.backend.load_state_dict(state["backend"])
 
     def close(self) -> None:
         close = getattr(self.backend, "close", None)

@@ -14,16 +14,18 @@ from dataclasses import dataclass
 
 import torch
 
+from ams.robot.dynamics import GRAVITY
 from ams.sim.backend import SimState
 from ams.task import observations as obs
 from ams.task.config import RewardTerm, TaskConfig
 from ams.task.context import StepContext, relative_reference
 from ams.task.motions import MotionBank
 from ams.task.rewards import PENALTIES, TRACKING
-from ams.task.rotations import quat_to_matrix, rotate, rotate_inverse
+from ams.task.rotations import quat_to_matrix, rotate, rotate_inverse, rotation_vector
 from ams.task.terminations import terminations
 
 ACTION_CLIP = 10.0
+ASSIST_GYRATION_M = 0.25  # nominal radius of gyration that turns rotation gains into torque
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,7 +71,7 @@ class Evaluation:
     dones: torch.Tensor
     term_means: torch.Tensor  # (T,) each term's mean over environments, in `terms` order
     errors_packed: torch.Tensor  # (N, ΣG) the `errors` side by side, for cheap logging
-    finished: torch.Tensor  # (N, 5) motion, failed, error sum, error max, steps (done rows)
+    finished: torch.Tensor  # (N, 6) motion, failed, error sum, error max, steps, last frame
     restarted: tuple[torch.Tensor, ...]  # `restart` of the done rows
     episode_step: torch.Tensor  # after the step, 0 where reset
 
@@ -128,6 +130,27 @@ def joint_targets(spec: StepSpec, actions: torch.Tensor, queue: torch.Tensor,
     return base + spec.action_scale * applied, actions, queue
 
 
+def assist_wrench(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor,
+                  frame: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """(N, 6) world force and torque on the pelvis pulling it towards the reference root
+    of the frame this step moves to, times ``scale`` (the assist curriculum)."""
+    cfg = spec.cfg.assist
+    assert cfg is not None
+    state = spec.state_from(raw)
+    i = spec.bank.flat_index(motion, frame + 1)
+    bank = spec.bank
+    mass = spec.weight_n / GRAVITY
+    inertia = mass * ASSIST_GYRATION_M ** 2
+    force = mass * (cfg.position_gain * (bank.root_pos_w[i] - state.body_pos_w[:, 0])
+                    + cfg.position_damping * (bank.root_lin_vel_w[i]
+                                              - state.body_lin_vel_w[:, 0]))
+    rot_ref = quat_to_matrix(bank.root_quat_w[i])
+    error = rotation_vector(rot_ref @ state.body_rot_w[:, 0].transpose(-1, -2))
+    torque = inertia * (cfg.rotation_gain * error + cfg.rotation_damping * (
+        bank.root_ang_vel_w[i] - state.body_ang_vel_w[:, 0]))
+    return torch.cat([force, torque], dim=-1) * scale
+
+
 def rewards(spec: StepSpec, ctx: StepContext, terminated: torch.Tensor,
             sigma: dict[str, torch.Tensor], motion: torch.Tensor
             ) -> tuple[torch.Tensor, dict[str, torch.Tensor], dict[str, torch.Tensor]]:
@@ -177,12 +200,14 @@ def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor
              frame: torch.Tensor, episode_step: torch.Tensor, actions: torch.Tensor,
              last_actions: torch.Tensor, queue: torch.Tensor, sigma: dict[str, torch.Tensor],
              termination_scale: torch.Tensor, error_sum: torch.Tensor,
-             error_max: torch.Tensor, proposal: torch.Tensor, draws: torch.Tensor,
-             keep_context: bool = False) -> Evaluation:
+             error_max: torch.Tensor, proposal: torch.Tensor, start_probs: torch.Tensor,
+             start_bin_frames: int, draws: torch.Tensor, keep_context: bool = False
+             ) -> Evaluation:
     """One step after the physics, ``frame`` and ``episode_step`` being those it started
     from: context, terminations, timeouts, rewards, the finished episodes' statistics, and
     the restart of the finished environments (reference state initialisation on motion
-    ``proposal`` at a uniform frame, from ``draws`` (N, 3 + J) uniform in [0, 1)). Every row
+    ``proposal`` at a frame drawn by the start bins ``start_probs``, from ``draws``
+    (N, 4 + J) uniform in [0, 1)). Every row
     is computed at fixed shapes; the caller resets the done rows in the simulator.
     Observations come after that (`observe`): with ~1 s episodes most steps reset some
     environment, and observing before the resets would be done twice."""
@@ -197,9 +222,11 @@ def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor
     error_sum = error_sum + ctx.body_deviation
     error_max = torch.maximum(error_max, ctx.body_deviation)
     finished = torch.stack([motion.float(), terminated.float(), error_sum, error_max,
-                            episode_step.float()], dim=1)
-    restarted = restart(spec, dones, proposal, spec.bank.start_frame(proposal, draws[:, 0]),
-                        draws[:, 1:], motion, frame, actions, last_actions, queue, error_sum,
+                            episode_step.float(), frame.float()], dim=1)
+    start = spec.bank.start_frame(proposal, draws[:, 0], draws[:, 1], start_probs,
+                                  start_bin_frames)
+    restarted = restart(spec, dones, proposal, start,
+                        draws[:, 2:], motion, frame, actions, last_actions, queue, error_sum,
                         error_max)
     return Evaluation(
         context=ctx if keep_context else None, rewards=total, terms=terms, errors=errors,

@@ -88,9 +88,21 @@ class MotionBank:
     def num_motions(self) -> int:
         return len(self.names)
 
-    def start_frame(self, motion: torch.Tensor, uniform: torch.Tensor) -> torch.Tensor:
-        """A start frame uniformly over each clip from ``uniform`` draws in [0, 1)."""
-        return (uniform * (self.lengths[motion] - 1).float()).long()
+    def start_frame(self, motion: torch.Tensor, uniform_bin: torch.Tensor,
+                    uniform_frame: torch.Tensor, bin_probs: torch.Tensor, bin_frames: int
+                    ) -> torch.Tensor:
+        """A start frame per row: a bin of ``bin_frames`` frames drawn by ``bin_probs``
+        (M, B) of the row's motion, then a frame uniformly within it (draws in [0, 1)).
+        One bin per motion (B = 1, bin_frames ≥ the longest clip) is uniform over the clip;
+        a clip's last frame never starts an episode."""
+        rows = bin_probs[motion]
+        cdf = rows.cumsum(-1)
+        target = (uniform_bin * cdf[:, -1]).unsqueeze(-1)
+        chosen = torch.searchsorted(cdf, target).squeeze(-1).clamp(max=rows.shape[1] - 1)
+        last = self.lengths[motion] - 1
+        low = torch.minimum(chosen * bin_frames, last - 1)
+        high = torch.minimum(low + bin_frames, last)
+        return low + (uniform_frame * (high - low).float()).long()
 
     def flat_index(self, motion: torch.Tensor, frame: torch.Tensor) -> torch.Tensor:
         last = self.lengths[motion] - 1

@@ -70,6 +70,23 @@ class Randomizer:
         self.next_push[due] = elapsed_s[due] + self._push_after(len(due))
         return due, delta
 
+    def state_dict(self) -> dict:
+        p = self.params
+        return {"rng": self.rng.bit_generator.state,
+                **{f"params.{k}": torch.from_numpy(getattr(p, k).copy()) for k in
+                   ("friction_scale", "mass_scale", "com_offset", "kp_scale", "kd_scale")},
+                "joint_offset": self.joint_offset.clone(), "delay": self.delay.clone(),
+                "next_push": torch.from_numpy(self.next_push.copy())}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.rng.bit_generator.state = state["rng"]
+        for key in ("friction_scale", "mass_scale", "com_offset", "kp_scale", "kd_scale"):
+            getattr(self.params, key)[:] = state[f"params.{key}"].numpy()
+        self.joint_offset[:] = state["joint_offset"]
+        self.delay[:] = state["delay"]
+        self.next_push[:] = state["next_push"].numpy()
+        self._observed = None
+
     def observed(self) -> torch.Tensor:
         """(N, NUM_OBSERVED + J) summary of each episode's randomisation for the teacher;
         it changes only when parameters are sampled, so it is built once per sample."""

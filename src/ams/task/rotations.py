@@ -68,3 +68,13 @@ def matrix_6d(rot: torch.Tensor) -> torch.Tensor:
 
 def quat_conj(q: torch.Tensor) -> torch.Tensor:
     return torch.cat([q[..., :1], -q[..., 1:]], dim=-1)
+
+
+def rotation_vector(rot: torch.Tensor) -> torch.Tensor:
+    """Axis × angle (…, 3) of rotation matrices (…, 3, 3), for angles below π."""
+    axis = torch.stack([rot[..., 2, 1] - rot[..., 1, 2], rot[..., 0, 2] - rot[..., 2, 0],
+                        rot[..., 1, 0] - rot[..., 0, 1]], dim=-1)
+    trace = rot[..., 0, 0] + rot[..., 1, 1] + rot[..., 2, 2]
+    sin = 0.5 * axis.norm(dim=-1, keepdim=True)
+    angle = torch.atan2(sin, 0.5 * (trace[..., None] - 1.0))
+    return axis * (0.5 * angle / sin.clamp(min=1e-9))

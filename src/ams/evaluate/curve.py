@@ -1,0 +1,45 @@
+"""The curve that matters, during training: the paper's success rule from frame 0.
+
+Training episodes start at random frames and end on training terminations, so their
+"success" says little about the metric users read (every clip from its first frame, to its
+last, under the 0.5 m rule). Every few iterations the loop hands its deterministic policy
+to this evaluator, which plays each training clip once from frame 0 exactly as `ams eval`
+does and returns a few scalars for TensorBoard and metrics.jsonl.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import torch
+
+from ams.evaluate.metrics import aggregate, evaluate_rollout
+from ams.evaluate.rollout import run_rollouts
+from ams.motion.clip import Clip
+from ams.task.config import TaskConfig
+
+ActFn = Callable[[dict[str, torch.Tensor]], torch.Tensor]
+
+
+class FrameZeroEvaluator:
+    """Success, g-MPJPE and the share of frames tracked, each clip from its first frame."""
+
+    def __init__(self, task: TaskConfig, clips: list[Clip]):
+        # Eager maths: a compile per evaluation would cost more than the rollouts.
+        self.task = dataclasses.replace(task, compile=False)
+        self.clips = clips
+
+    def __call__(self, act: ActFn) -> dict[str, float]:
+        rollouts = run_rollouts(self.task, self.clips, ["train"] * len(self.clips),
+                                lambda obs, n: act)
+        results = [evaluate_rollout(r) for r in rollouts]
+        total = aggregate(results)
+        possible = sum(len(r.body_pos) for r in rollouts)
+        logs = {"Eval/success_pct": total["success_pct"],
+                "Eval/g_mpjpe_mm": total["g_mpjpe_mm"],
+                "Eval/frames_tracked_pct": 100.0 * sum(r.frames for r in results) / possible}
+        for result in results:
+            logs[f"EvalMotion/{result.name}_tracked_pct"] = 100.0 * result.frames / max(
+                len(next(r for r in rollouts if r.name == result.name).body_pos), 1)
+        return logs
