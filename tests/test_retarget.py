@@ -111,7 +111,8 @@ def test_29dof_variant_retargets_too(g1_29: Robot, cmu_points: np.ndarray) -> No
     result = retarget_points("cmu_29", "01_01.bvh", cmu_points[240:600], CMU_FPS, g1_29)
     # The window opens mid-jump: only the frames before the first landing are cut.
     assert set(result.report.fired) <= {"unsupported_start"}, result.report.reason()
-    assert result.report.kept >= 0.9 * result.report.frames
+    assert result.report.segments == [(result.report.segments[0][0], result.report.frames)]
+    assert result.report.segments[0][0] <= 20  # 0.4 s of the window's opening flight
     assert all(check_clip(c) == [] for c in result.clips)
     assert result.measures.ee_error.mean() < 0.02
 
