@@ -49,18 +49,24 @@ def _support(outcome: Outcome) -> int:
     return 0 if outcome.clip.support_foot == "left" else 1
 
 
+def _com_and_feet(robot, clip):
+    """CoM (T, 3) and foot body poses of a clip, by MuJoCo."""
+    kin = forward_kinematics(robot, clip.root_pos, clip.root_quat, clip.joint_pos)
+    feet_pos, feet_mat = foot_poses(robot, qpos_batch(robot, clip.root_pos, clip.root_quat,
+                                                      clip.joint_pos))
+    return kin.com, feet_pos, feet_mat
+
+
 def test_com_inside_the_soles_by_mujoco(generator: Generator,
                                        accepted: list[Outcome]) -> None:
     robot = generator.robot
     for outcome in accepted:
         clip = outcome.clip
         assert clip is not None
-        kin = forward_kinematics(robot, clip.root_pos, clip.root_quat, clip.joint_pos)
+        com, feet_pos, feet_mat = _com_and_feet(robot, clip)
         data_com = np.array([_mujoco_com(robot, clip, t) for t in (0, clip.frames // 2)])
-        np.testing.assert_allclose(kin.com[[0, clip.frames // 2]], data_com, atol=1e-9)
-        qpos = qpos_batch(robot, clip.root_pos, clip.root_quat, clip.joint_pos)
-        feet_pos, feet_mat = foot_poses(robot, qpos)
-        d = support_distance(robot, kin.com[:, :2], feet_pos, feet_mat, clip.contacts)
+        np.testing.assert_allclose(com[[0, clip.frames // 2]], data_com, atol=1e-9)
+        d = support_distance(robot, com[:, :2], feet_pos, feet_mat, clip.contacts)
         assert (~clip.contacts).any() and clip.contacts.all(1).any()
         assert d.max() <= CFG.epsilon + 1e-6, clip.name
 
@@ -73,17 +79,15 @@ def test_com_is_over_the_support_sole_before_lift_off(generator: Generator,
         clip = outcome.clip
         assert clip is not None
         sup = _support(outcome)
-        kin = forward_kinematics(robot, clip.root_pos, clip.root_quat, clip.joint_pos)
-        qpos = qpos_batch(robot, clip.root_pos, clip.root_quat, clip.joint_pos)
-        feet_pos, feet_mat = foot_poses(robot, qpos)
+        com, feet_pos, feet_mat = _com_and_feet(robot, clip)
         only_support = np.zeros_like(clip.contacts)
         only_support[:, sup] = True
         lift_off = CFG.shift_frames
         before = slice(lift_off - 5, lift_off)
-        d = support_distance(robot, kin.com[before, :2], feet_pos[before], feet_mat[before],
+        d = support_distance(robot, com[before, :2], feet_pos[before], feet_mat[before],
                              only_support[before])
         assert d.max() <= CFG.epsilon, clip.name
-        step = np.linalg.norm(np.diff(kin.com[lift_off - 3:lift_off + 3, :2], axis=0), axis=1)
+        step = np.linalg.norm(np.diff(com[lift_off - 3:lift_off + 3, :2], axis=0), axis=1)
         assert step.max() < 0.003, clip.name  # < 15 cm/s at 50 fps
 
 

@@ -110,12 +110,14 @@ HUB_TERMS: tuple[RewardTerm, ...] = (
 class AssistConfig:
     """A spring-damper on the pelvis towards the reference root (a training aid that a
     curriculum fades out; evaluation never has it). Gains per unit mass / inertia: 1/s²
-    and 1/s, scaled by the robot's mass and a nominal 0.25 m radius of gyration."""
+    and 1/s, scaled by the robot's mass and a nominal 0.1 m radius of gyration. The wrench
+    is held over a policy period (20 ms), so the damping stays well below 2·m/Δt: with
+    20 and 100 1/s policy noise made the simulation diverge."""
 
     position_gain: float = 100.0  # ω = 10 rad/s
-    position_damping: float = 20.0  # ζ = 1
-    rotation_gain: float = 100.0
-    rotation_damping: float = 20.0
+    position_damping: float = 10.0  # ζ = 0.5
+    rotation_gain: float = 25.0
+    rotation_damping: float = 5.0
 
 
 @dataclass

@@ -25,7 +25,7 @@ from ams.task.rotations import quat_to_matrix, rotate, rotate_inverse, rotation_
 from ams.task.terminations import terminations
 
 ACTION_CLIP = 10.0
-ASSIST_GYRATION_M = 0.25  # nominal radius of gyration that turns rotation gains into torque
+ASSIST_GYRATION_M = 0.1  # nominal radius of gyration that turns rotation gains into torque
 
 
 @dataclass(frozen=True, eq=False)
