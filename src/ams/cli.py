@@ -462,6 +462,11 @@ def synth(
     from ams.synth.generate import existing_indices, run_synth
     from ams.synth.sheet import contact_sheet
 
+    cfg = layout_config(fps, segment_s, hold_s, reverse)  # bad options: before any output
+    if count < 0 or workers < 1:
+        raise AmsError(f"--count must be ≥ 0 and --workers ≥ 1, got {count} and {workers}")
+    if out.exists() and not out.is_dir():
+        raise AmsError(f"{out}: is a file, not a library folder")
     with Progress(TextColumn("{task.description}"), BarColumn(),
                   TextColumn("{task.completed}/{task.total}"), TimeRemainingColumn(),
                   console=err, transient=True) as progress:
@@ -472,7 +477,6 @@ def synth(
                             description=f"synth · accepted {summary.acceptance:.0%} "
                                         f"of {summary.tried}")
 
-        cfg = layout_config(fps, segment_s, hold_s, reverse)
         summary = run_synth(out, count, robot, seed, workers, cfg=cfg, on_outcome=update)
     if summary.tried == 0:
         console.print(f"{out}: already has {summary.existing} clips of {robot} seed {seed}",
