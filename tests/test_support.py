@@ -101,8 +101,8 @@ def _hull_distance_reference(point: np.ndarray, corners: np.ndarray) -> float:
 def test_support_distance_is_the_distance_to_the_soles_hull(g1_23) -> None:
     rng = np.random.default_rng(0)
     clip = standing_clip(g1_23, frames=2)
-    qpos = qpos_batch(g1_23, clip.root_pos, clip.root_quat, clip.joint_pos)[:1]
-    feet_pos, feet_mat = foot_poses(g1_23, qpos)
+    kin = forward_kinematics(g1_23, clip.root_pos[:1], clip.root_quat[:1], clip.joint_pos[:1])
+    feet_pos, feet_mat = foot_poses(g1_23, kin)
     feet_pos[0, 1, :2] += [0.12, -0.05]  # one foot ahead: a hull that is no rectangle
     yaw = Rotation.from_euler("z", 0.4).as_matrix()
     feet_mat[0, 1] = yaw @ feet_mat[0, 1]

@@ -13,7 +13,7 @@ from ams.motion.library import Library
 from ams.motion.validate import check_clip
 from ams.robot.dynamics import dynamic_report, foot_poses
 from ams.robot.g1 import FOOT_FRICTION
-from ams.robot.kinematics import forward_kinematics, qpos_batch
+from ams.robot.kinematics import forward_kinematics
 from ams.robot.support import support_distance
 from ams.synth.config import SynthConfig, layout_config
 from ams.synth.generate import Generator, Outcome
@@ -52,8 +52,7 @@ def _support(outcome: Outcome) -> int:
 def _com_and_feet(robot, clip):
     """CoM (T, 3) and foot body poses of a clip, by MuJoCo."""
     kin = forward_kinematics(robot, clip.root_pos, clip.root_quat, clip.joint_pos)
-    feet_pos, feet_mat = foot_poses(robot, qpos_batch(robot, clip.root_pos, clip.root_quat,
-                                                      clip.joint_pos))
+    feet_pos, feet_mat = foot_poses(robot, kin)
     return kin.com, feet_pos, feet_mat
 
 

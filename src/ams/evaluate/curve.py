@@ -39,7 +39,7 @@ class FrameZeroEvaluator:
         logs = {"Eval/success_pct": total["success_pct"],
                 "Eval/g_mpjpe_mm": total["g_mpjpe_mm"],
                 "Eval/frames_tracked_pct": 100.0 * sum(r.frames for r in results) / possible}
-        for result in results:
-            logs[f"EvalMotion/{result.name}_tracked_pct"] = 100.0 * result.frames / max(
-                len(next(r for r in rollouts if r.name == result.name).body_pos), 1)
+        for rollout, result in zip(rollouts, results, strict=True):
+            logs[f"EvalMotion/{result.name}_tracked_pct"] = (
+                100.0 * result.frames / max(len(rollout.body_pos), 1))
         return logs

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-from ams.robot.kinematics import qpos_batch
+from ams.robot.kinematics import Kinematics, forward_kinematics, qpos_batch
 from ams.robot.model import Robot
 from ams.robot.support import support_distance
 
@@ -141,7 +142,8 @@ def dynamic_report(robot: Robot, root_pos: np.ndarray, root_quat: np.ndarray,
     """Required-CoP excursion of a trajectory against the soles its contact labels put down."""
     qpos = qpos_batch(robot, root_pos, root_quat, joint_pos)
     wrench = ground_wrench(robot, qpos, fps)
-    feet_pos, feet_mat = foot_poses(robot, qpos)
+    feet_pos, feet_mat = foot_poses(robot, forward_kinematics(robot, root_pos, root_quat,
+                                                              joint_pos))
     excursion = support_distance(robot, np.nan_to_num(wrench.cop), feet_pos, feet_mat,
                                  contacts)
     excursion = np.where(wrench.airborne, np.nan, excursion)
@@ -150,17 +152,10 @@ def dynamic_report(robot: Robot, root_pos: np.ndarray, root_quat: np.ndarray,
     return DynamicReport(excursion, wrench.airborne, wrench.friction_ratio, fps)
 
 
-def foot_poses(robot: Robot, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Foot body positions (T, 2, 3) and rotation matrices (T, 2, 3, 3)."""
-    model = robot.model
-    data = mujoco.MjData(model)
-    ids = [model.body(b).id for b in robot.foot_bodies]
-    pos = np.empty((len(qpos), 2, 3))
-    mat = np.empty((len(qpos), 2, 3, 3))
-    for t in range(len(qpos)):
-        data.qpos[:] = qpos[t]
-        mujoco.mj_kinematics(model, data)
-        pos[t] = data.xpos[ids]
-        mat[t] = data.xmat[ids].reshape(2, 3, 3)
-    return pos, mat
-
+def foot_poses(robot: Robot, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
+    """Foot body positions (T, 2, 3) and rotation matrices (T, 2, 3, 3) of a forward
+    kinematics pass (ams.robot.kinematics) that a caller has anyway."""
+    feet = [robot.body_index(b) for b in robot.foot_bodies]
+    quat = kin.body_quat[:, feet]  # wxyz
+    mat = Rotation.from_quat(quat[..., [1, 2, 3, 0]].reshape(-1, 4)).as_matrix()
+    return kin.body_pos[:, feet].copy(), mat.reshape(len(quat), 2, 3, 3)

@@ -115,23 +115,25 @@ def support_polygon_distance(point: torch.Tensor, corners: torch.Tensor,
     return torch.where(beyond.any(-1), nearest, torch.zeros_like(nearest))
 
 
+def _world_corners(robot: Robot, foot_pos: np.ndarray, foot_mat: np.ndarray) -> torch.Tensor:
+    """(…, 4, 2) corners of the robot's soles from foot body poses (…, 3), (…, 3, 3)."""
+    s = sole(robot)
+    rot = torch.as_tensor(foot_mat, dtype=torch.float64)
+    centre = torch.as_tensor(foot_pos, dtype=torch.float64) + rot @ torch.as_tensor(s.centre)
+    return sole_corners(centre, rot, torch.as_tensor(s.half_size))
+
+
 def support_distance(robot: Robot, point_xy: np.ndarray, foot_pos: np.ndarray,
                      foot_mat: np.ndarray, support: np.ndarray) -> np.ndarray:
     """Per frame, the distance (T,) of a floor point (T, 2) to the hull of the soles of the
     feet in ``support`` (T, 2) bool, from foot body poses (T, 2, 3) and rotation matrices
     (T, 2, 3, 3); NaN where no foot supports. The same code as the ``com_support`` reward."""
-    s = sole(robot)
-    rot = torch.as_tensor(foot_mat, dtype=torch.float64)
-    centre = torch.as_tensor(foot_pos, dtype=torch.float64) + rot @ torch.as_tensor(s.centre)
-    corners = sole_corners(centre, rot, torch.as_tensor(s.half_size))
     mask = torch.as_tensor(np.asarray(support, dtype=bool))
-    d = support_polygon_distance(torch.as_tensor(point_xy, dtype=torch.float64), corners, mask)
+    d = support_polygon_distance(torch.as_tensor(point_xy, dtype=torch.float64),
+                                 _world_corners(robot, foot_pos, foot_mat), mask)
     return np.where(mask.any(1).numpy(), d.numpy(), np.nan)
 
 
 def sole_corners_world(robot: Robot, foot_pos: np.ndarray, foot_mat: np.ndarray) -> np.ndarray:
     """(…, 4, 2) corners of one robot's soles from foot body poses, numpy in and out."""
-    s = sole(robot)
-    rot = torch.as_tensor(foot_mat, dtype=torch.float64)
-    centre = torch.as_tensor(foot_pos, dtype=torch.float64) + rot @ torch.as_tensor(s.centre)
-    return sole_corners(centre, rot, torch.as_tensor(s.half_size)).numpy()
+    return _world_corners(robot, foot_pos, foot_mat).numpy()

@@ -95,7 +95,7 @@ def validate_segment(robot: Robot, cfg: SynthConfig, sample: Sample, refs: Refer
     kin = forward_kinematics(robot, q[:, 0:3], q[:, 3:7], q[:, robot.qpos_adr])
     sup = 0 if sample.support == "left" else 1
     contacts = segment_contacts(refs, sample.support)
-    feet_pos, feet_mat = foot_poses(robot, q)
+    feet_pos, feet_mat = foot_poses(robot, kin)
     d = support_distance(robot, kin.com[:, :2], feet_pos, feet_mat, contacts)
     deepest, other, bodies = contact_depths(robot, q, sample.support)
     joints = q[:, robot.qpos_adr]
