@@ -178,3 +178,34 @@ def test_a_run_killed_before_its_first_checkpoint_resumes_from_the_start(library
     assert again.iteration == 0
     assert not list((tmp_path / "run" / "checkpoints").glob("*.tmp"))
     assert again.train() == "max_iterations" and again.iteration == 1
+
+
+def test_bench_train_splits_an_iteration_against_bare_physics() -> None:
+    result = run_ams("bench", "train", "--json", "--num-envs", "4", "--rounds", "2",
+                     "--warmup", "1", "--no-compile")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["num_envs"] == 4 and data["rounds"] == 2 and data["motions"] == "standing"
+    assert data["train_env_steps_per_s"] > 0 and data["physics_env_steps_per_s"] > 0
+    assert data["ratio"] > 0 and data["physics_in_loop_factor"] > 0
+    shares = data["shares"]
+    assert set(shares) == {"physics", "task", "policy", "update", "other"}
+    assert all(shares[k] > 0 for k in ("physics", "task", "policy", "update"))
+    assert abs(sum(shares.values()) - 1.0) < 0.01
+
+
+@pytest.mark.parametrize("mode", ["augment", "loss"])
+def test_mirror_symmetry_trains_and_logs_its_loss(library, tmp_path, mode):
+    trainer = session.new_teacher("ams", library, tmp_path / mode, symmetry=mode, **_teacher())
+    assert trainer.cfg.ppo.symmetry == mode
+    assert trainer.train() == "max_iterations"
+    rows = [json.loads(line) for line in (tmp_path / mode / "metrics.jsonl").open()]
+    assert all(math.isfinite(r["Loss/symmetry"]) for r in rows)
+
+
+def test_an_unknown_symmetry_is_one_line(library, tmp_path):
+    result = run_ams("train", "--motions", library, "--out", tmp_path / "r", "--symmetry",
+                     "sideways", "--max-iterations", "1")
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        "error: ppo.symmetry must be one of none, augment, loss, got 'sideways'"]

@@ -14,6 +14,7 @@ from rich.console import Console
 from rich.table import Column, Table
 
 from ams.errors import AmsError
+from ams.robot.g1 import DEFAULT_ROBOT
 
 app = typer.Typer(help=__doc__, no_args_is_help=True, pretty_exceptions_enable=False,
                   add_completion=False)
@@ -55,7 +56,7 @@ def fetch(
 
 @robot_app.command("info")
 def robot_info(
-    robot: RobotOpt = "g1_23dof",
+    robot: RobotOpt = DEFAULT_ROBOT,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Joint names, bodies, mass, feet, default pose and PD constants of a G1 variant."""
@@ -93,7 +94,7 @@ def motion_import(
     into: Annotated[Path, typer.Option("--into", help="Library folder to create or extend.")],
     source: Annotated[str, typer.Option(help="mocap or synthetic")] = "mocap",
     split: Annotated[str, typer.Option(help="train, test or ood")] = "train",
-    robot: RobotOpt = "g1_23dof",
+    robot: RobotOpt = DEFAULT_ROBOT,
     fps: Annotated[float, typer.Option(help="Target frame rate.")] = 50.0,
 ) -> None:
     """Import motions into a library. All files are read before anything is written."""
@@ -132,6 +133,36 @@ def motion_import(
     library.save()
     console.print(f"{len(clips)} clips in {into} ({changed} written, "
                   f"{len(clips) - changed} unchanged)")
+
+
+@motion_app.command("mirror")
+def motion_mirror(
+    library: Annotated[Path, typer.Argument(help="Library folder.")],
+    split: Annotated[str, typer.Option(help="Mirror the clips of this split.")] = "train",
+) -> None:
+    """Add each clip's left-right mirror image (NAME_mirrored, same split) to the library."""
+    from ams.motion.library import Library
+    from ams.motion.validate import check_clip
+    from ams.robot import load_robot
+    from ams.task.mirror import MIRRORED_SUFFIX, mirror_clip
+
+    lib = Library.open(library)
+    names = [n for n, e in lib.entries.items() if e.split == split
+             and not n.endswith(MIRRORED_SUFFIX)]
+    if not names:
+        raise AmsError(f"{library}: no clips to mirror in split {split!r}")
+    mirrored = []
+    for name in names:
+        problems = lib.verify_entry(lib.entries[name])
+        clip = None if problems else lib.load(name)
+        twin = None if problems else mirror_clip(clip, load_robot(clip.robot))
+        problems = problems or check_clip(twin)
+        if problems:
+            raise AmsError(f"{library}: clip {name!r}: {problems[0]}")
+        mirrored.append(twin)
+    changed = sum(lib.add(twin, split)[1] for twin in mirrored)
+    lib.save()
+    console.print(f"{len(mirrored)} mirrored clips in {library} ({changed} written)")
 
 
 @motion_app.command("ls")
@@ -222,7 +253,7 @@ def _print_dynamic(clips: list) -> None:
 
 @bench_app.command("sim")
 def bench_sim_command(
-    robot: RobotOpt = "g1_23dof",
+    robot: RobotOpt = DEFAULT_ROBOT,
     num_envs: Annotated[int, typer.Option(help="Parallel environments.")] = 64,
     seconds: Annotated[float, typer.Option(help="Wall-clock budget, split between sides.")]
     = 10.0,
@@ -246,6 +277,34 @@ def bench_sim_command(
                   f"{result['threads']} threads); "
                   f"a tiny torch op takes {result['warm_op_us']:.0f} µs back to back, "
                   f"{result['op_after_physics_us']:.0f} µs right after the physics")
+
+
+@bench_app.command("train")
+def bench_train_command(
+    motions: Annotated[Path | None, typer.Option(
+        help="Library whose train split is trained on (default: a standing clip).")] = None,
+    num_envs: Annotated[int | None, typer.Option(
+        help="Parallel environments (default: the laptop budget's).", min=1)] = None,
+    rounds: Annotated[int, typer.Option(help="Timed iterations.", min=1)] = 10,
+    warmup: Annotated[int, typer.Option(help="Untimed iterations first.", min=0)] = 3,
+    compile_task: Annotated[bool, typer.Option(
+        "--compile/--no-compile", help="torch.compile the task maths, as training does.")]
+    = True,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """End-to-end training env-steps/s (collection + update) against bare physics."""
+    from ams.learn.bench import bench_train
+
+    result = bench_train(motions, num_envs, rounds, warmup, compile_task=compile_task)
+    if as_json:
+        print(json.dumps(result))
+        return
+    shares = ", ".join(f"{k} {v:.0%}" for k, v in result["shares"].items())
+    console.print(f"training {result['train_env_steps_per_s']:.0f} env-steps/s, bare physics "
+                  f"{result['physics_env_steps_per_s']:.0f} env-steps/s, ratio "
+                  f"{result['ratio']:.2f} (goal {result['goal_ratio']}); an iteration "
+                  f"{result['iteration_s']:.2f} s: {shares}; physics in the loop "
+                  f"x{result['physics_in_loop_factor']:.2f} its bare time")
 
 
 def _run_training(trainer, label: str) -> None:
@@ -315,6 +374,9 @@ def train(
     seed: SeedOpt = None,
     compile_task: CompileOpt = None,
     save_interval: SaveOpt = None,
+    symmetry: Annotated[str | None, typer.Option(
+        help="Left-right mirror symmetry: none, augment (mirrored samples) or loss "
+             "(mirror loss); default: the budget's.")] = None,
     resume: Annotated[Path | None, typer.Option("--resume", help="Continue this run.")] = None,
 ) -> None:
     """Train a PPO teacher with adaptive sampling and adaptive reward shaping."""
@@ -325,7 +387,8 @@ def train(
             raise AmsError("ams train needs --motions LIB and --out RUN (or --resume RUN)")
         return session.new_teacher(preset, motions, out, budget, num_envs=num_envs,
                                    max_iterations=max_iterations, time_limit_min=time_limit,
-                                   seed=seed, compile=compile_task, save_interval=save_interval)
+                                   seed=seed, compile=compile_task, save_interval=save_interval,
+                                   symmetry=symmetry)
 
     _start_or_resume(resume, new, max_iterations, time_limit, "teacher")
 
@@ -423,7 +486,7 @@ def ablate(
 @app.command()
 def demo(
     out: Annotated[Path, typer.Option(help="Folder for the demo's artefacts.")] = Path("demo"),
-    robot: RobotOpt = "g1_23dof",
+    robot: RobotOpt = DEFAULT_ROBOT,
     train_minutes: Annotated[float, typer.Option(help="Teacher training time.")] = 8.0,
     num_envs: Annotated[int, typer.Option(help="Training environments.")] = 64,
 ) -> None:
@@ -442,7 +505,7 @@ def demo(
 def synth(
     out: Annotated[Path, typer.Option("--out", help="Library folder to create or fill.")],
     count: Annotated[int, typer.Option("--count", help="Accepted clips wanted in total.")] = 100,
-    robot: RobotOpt = "g1_23dof",
+    robot: RobotOpt = DEFAULT_ROBOT,
     seed: Annotated[int, typer.Option(help="Clip i depends only on (seed, i).")] = 0,
     workers: Annotated[int, typer.Option(help="Worker processes.")] = 1,
     sheet: Annotated[int, typer.Option(help="Clips on the PNG contact sheet (0: none).")] = 4,
@@ -500,7 +563,7 @@ def synth(
 
 @bench_app.command("synth")
 def bench_synth(
-    robot: RobotOpt = "g1_23dof",
+    robot: RobotOpt = DEFAULT_ROBOT,
     samples: Annotated[int, typer.Option(help="Samples timed after the warm-up.")] = 24,
     workers: Annotated[int, typer.Option(help="Worker processes (0: all cores).")] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
@@ -521,7 +584,7 @@ def retarget(
     sources: Annotated[list[Path], typer.Argument(help="Human MoCap files or folders.")],
     out: Annotated[Path, typer.Option("--out", help="Library folder to create or extend.")],
     fmt: Annotated[str, typer.Option("--format", help="bvh, amass or joints")] = "bvh",
-    robot: RobotOpt = "g1_23dof",
+    robot: RobotOpt = DEFAULT_ROBOT,
     fps: Annotated[float, typer.Option(help="Output frame rate.")] = 50.0,
     workers: Annotated[int, typer.Option(help="Parallel worker processes.")] = 1,
     split: Annotated[str, typer.Option(help="train, test or ood")] = "train",
@@ -583,7 +646,7 @@ def retarget(
 def bench_retarget(
     frames: Annotated[int, typer.Option(help="Frames of CMU 01_01 at --fps.")] = 500,
     fps: Annotated[float, typer.Option(help="Retargeting frame rate.")] = 50.0,
-    robot: RobotOpt = "g1_23dof",
+    robot: RobotOpt = DEFAULT_ROBOT,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """IK frames/s per core and end-effector error, warm start vs a cold-start baseline."""

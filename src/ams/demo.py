@@ -12,6 +12,7 @@ from ams.atomic import write_text_atomic
 from ams.errors import AmsError
 from ams.motion.library import Library
 from ams.motion.validate import check_clip
+from ams.robot.g1 import DEFAULT_ROBOT
 
 COMPILE_MIN_MINUTES = 2.0  # shorter trainings do not repay torch.compile's one-off cost
 
@@ -54,7 +55,7 @@ def _library_table(library: Library) -> str:
     return "\n".join(lines)
 
 
-def run_demo(out: Path, robot: str = "g1_23dof", train_minutes: float = 8.0,
+def run_demo(out: Path, robot: str = DEFAULT_ROBOT, train_minutes: float = 8.0,
              num_envs: int = 64, synth_train: int = 8, synth_test: int = 2, workers: int = 2,
              log: Callable[[str], None] = print) -> Path:
     """Everything the pipeline can do, at laptop scale; returns the report's path."""

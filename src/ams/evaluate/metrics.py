@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-FAILURE_DEVIATION_M = 0.5
+from ams.task.config import FAILURE_DEVIATION_M
 
 
 @dataclass

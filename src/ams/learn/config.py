@@ -11,7 +11,9 @@ from ams.learn.adaptive_sampling import AdaptiveSamplingConfig
 from ams.learn.curriculum import AssistCurriculum, TerminationCurriculum
 from ams.learn.reward_shaping import RewardShapingConfig
 from ams.learn.start_bins import StartBinsConfig
-from ams.task.config import TaskConfig, task_preset
+from ams.task.config import TaskConfig, check_choice, task_preset
+
+SYMMETRY_MODES = ("none", "augment", "loss")
 
 
 @dataclass
@@ -34,6 +36,15 @@ class PpoConfig:
     hidden_dims: tuple[int, ...] = (512, 256, 128)
     activation: str = "elu"
     init_std: float = 1.0
+    # Left-right mirror symmetry (ams.task.mirror via rsl-rl's symmetry extension):
+    # "augment" adds the mirror image of every minibatch sample, "loss" penalises the
+    # policy's disagreement with its mirrored self, "none" neither.
+    symmetry: str = "none"
+    mirror_loss_coef: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_choice("ppo.schedule", self.schedule, ("fixed", "adaptive"))
+        check_choice("ppo.symmetry", self.symmetry, SYMMETRY_MODES)
 
 
 @dataclass
@@ -74,28 +85,42 @@ TRAIN_PRESETS: dict[str, tuple[str, bool, bool]] = {
     "hub": ("hub", False, False),
 }
 
-# Compute budgets. `gpu` is the field's scale and settings. `laptop` fits 2 CPU cores and
-# ~150× fewer samples: residual actions about the reference, less exploration noise and a
-# fixed learning rate. With 3,072 samples per iteration rsl-rl's KL-adaptive rate falls to
-# its 1e-5 floor within the first iteration and stays there (measured: KL > 0.02 even at
+@dataclass(frozen=True)
+class Budget:
+    """A compute budget: the sizes and settings a run of that scale starts from."""
+
+    num_envs: int
+    max_iterations: int
+    time_limit_min: float | None
+    ppo: PpoConfig
+    action_offset: str
+    compile: bool
+    termination_curriculum: TerminationCurriculum | None
+
+
+# `gpu` is the field's scale and settings. `laptop` fits 2 CPU cores and ~150× fewer
+# samples: residual actions about the reference, less exploration noise and a fixed
+# learning rate. With 3,072 samples per iteration rsl-rl's KL-adaptive rate falls to its
+# 1e-5 floor within the first iteration and stays there (measured: KL > 0.02 even at
 # 1e-5); a fixed 3e-4 gave ~10 % longer episodes after 200 iterations. The termination
 # curriculum tracked ~3.5 % more evaluation frames after 15 minutes in two paired runs.
-BUDGETS: dict[str, dict] = {
-    "laptop": dict(num_envs=128, max_iterations=100_000, time_limit_min=55.0,
-                   ppo=dict(hidden_dims=(256, 128, 128), init_std=0.5, schedule="fixed",
-                            learning_rate=3e-4),
-                   command=dict(action_offset="reference"), compile=True,
-                   termination_curriculum=TerminationCurriculum(start_scale=2.0,
-                                                                iterations=600)),
-    "gpu": dict(num_envs=4096, max_iterations=30000, time_limit_min=None, ppo={},
-                command={}, compile=True, termination_curriculum=None),
+BUDGETS: dict[str, Budget] = {
+    "laptop": Budget(num_envs=128, max_iterations=100_000, time_limit_min=55.0,
+                     ppo=PpoConfig(hidden_dims=(256, 128, 128), init_std=0.5,
+                                   schedule="fixed", learning_rate=3e-4),
+                     action_offset="reference", compile=True,
+                     termination_curriculum=TerminationCurriculum(start_scale=2.0,
+                                                                  iterations=600)),
+    "gpu": Budget(num_envs=4096, max_iterations=30000, time_limit_min=None, ppo=PpoConfig(),
+                  action_offset="default", compile=True, termination_curriculum=None),
 }
 
 
 def train_config(preset: str = "ams", budget: str = "laptop", compile: bool | None = None,
-                 **overrides) -> TrainConfig:
+                 symmetry: str | None = None, **overrides) -> TrainConfig:
     """The resolved configuration of a preset under a budget, with overrides on top;
-    ``compile`` (torch.compile of the task maths) defaults to the budget's choice."""
+    ``compile`` (torch.compile of the task maths) and ``symmetry`` (PpoConfig.symmetry)
+    default to the budget's choice."""
     if preset not in TRAIN_PRESETS:
         raise AmsError(f"unknown preset {preset!r}; choose one of {', '.join(TRAIN_PRESETS)}")
     if budget not in BUDGETS:
@@ -103,15 +128,16 @@ def train_config(preset: str = "ams", budget: str = "laptop", compile: bool | No
     task_name, use_as, use_ars = TRAIN_PRESETS[preset]
     spec = BUDGETS[budget]
     task = task_preset(task_name)
-    task.command = dataclasses.replace(task.command, **spec["command"])
-    task.compile = spec["compile"] if compile is None else compile
+    task.command = dataclasses.replace(task.command, action_offset=spec.action_offset)
+    task.compile = spec.compile if compile is None else compile
+    ppo = spec.ppo if symmetry is None else dataclasses.replace(spec.ppo, symmetry=symmetry)
     cfg = TrainConfig(
-        preset=preset, budget=budget, task=task, time_limit_min=spec["time_limit_min"],
-        ppo=dataclasses.replace(PpoConfig(), **spec["ppo"]),
+        preset=preset, budget=budget, task=task, time_limit_min=spec.time_limit_min,
+        ppo=copy.deepcopy(ppo),
         adaptive_sampling=AdaptiveSamplingConfig() if use_as else None,
         reward_shaping=RewardShapingConfig() if use_ars else None,
-        num_envs=spec["num_envs"], max_iterations=spec["max_iterations"],
-        termination_curriculum=copy.deepcopy(spec["termination_curriculum"]),
+        num_envs=spec.num_envs, max_iterations=spec.max_iterations,
+        termination_curriculum=copy.deepcopy(spec.termination_curriculum),
     )
     return dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -27,6 +28,7 @@ from ams.motion.library import Library
 from ams.motion.validate import check_clip
 from ams.robot import load_robot
 from ams.task.env import TrackingEnv
+from ams.task.mirror import augment
 
 
 def load_library_clips(path: Path, splits: tuple[str, ...] = ("train",)) -> list[Clip]:
@@ -51,6 +53,9 @@ def load_library_clips(path: Path, splits: tuple[str, ...] = ("train",)) -> list
 def ppo_cfg(cfg: TrainConfig) -> dict:
     """rsl-rl's configuration dictionary for PPO on the teacher observations."""
     p = cfg.ppo
+    symmetry = None if p.symmetry == "none" else {
+        "data_augmentation_func": augment, "use_data_augmentation": p.symmetry == "augment",
+        "use_mirror_loss": p.symmetry == "loss", "mirror_loss_coeff": p.mirror_loss_coef}
     model = {"class_name": "rsl_rl.models.MLPModel", "hidden_dims": list(p.hidden_dims),
              "activation": p.activation, "obs_normalization": True}
     return {
@@ -63,7 +68,7 @@ def ppo_cfg(cfg: TrainConfig) -> dict:
             "num_learning_epochs": p.num_learning_epochs, "num_mini_batches": p.num_mini_batches,
             "entropy_coef": p.entropy_coef, "gamma": p.gamma, "lam": p.lam,
             "clip_param": p.clip_param, "value_loss_coef": p.value_loss_coef,
-            "max_grad_norm": p.max_grad_norm,
+            "max_grad_norm": p.max_grad_norm, "symmetry_cfg": symmetry,
         },
         "actor": {**model, "distribution_cfg": {
             "class_name": "rsl_rl.modules.GaussianDistribution", "init_std": p.init_std}},
@@ -98,6 +103,7 @@ class Trainer:
             self.env.start_bin_frames = self.start_bins.bin_frames
             self.env.start_probs = self.start_bins.probabilities()
         self.motion_names = self.env.bank.names
+        self.update_threads = os.cpu_count() or 1
 
     def build_algorithm(self):
         return PPO.construct_algorithm(self.venv.get_observations(), self.venv,
@@ -181,6 +187,16 @@ class Trainer:
             logs[f"Sigma/{name}_min"] = float(table.min())
         return logs
 
+    def _update(self) -> dict:
+        """The PPO update on every core: the physics threads are idle meanwhile, and the
+        rollout keeps torch to one thread so that it never contends with them."""
+        threads = torch.get_num_threads()
+        torch.set_num_threads(self.update_threads)
+        try:
+            return self.alg.update()
+        finally:
+            torch.set_num_threads(threads)
+
     # -- the loop ------------------------------------------------------------------------
     def iterate(self) -> dict[str, float]:
         """One PPO iteration: rollout, update, adaptive learning; returns its scalars."""
@@ -194,15 +210,23 @@ class Trainer:
         steps = self.cfg.ppo.num_steps_per_env
         motions, errors, term_means = [], [], []
         self.alg.train_mode()
+        self.env.physics_s = 0.0
+        policy_s = 0.0  # the policy's share of the rollout: acting, storage, returns
         with torch.no_grad():
             for _ in range(steps):
+                tick = time.perf_counter()
                 actions = self.alg.act(obs)
+                policy_s += time.perf_counter() - tick
                 motions.append(self.env.motion)  # replaced, not changed in place, by a step
                 obs, rewards, dones, extras = self.venv.step(actions)
+                tick = time.perf_counter()
                 self.alg.process_env_step(obs, rewards, dones, extras)
+                policy_s += time.perf_counter() - tick
                 errors.append(self.env.info.errors_packed)
                 term_means.append(self.env.info.term_means)
+            tick = time.perf_counter()
             self.alg.compute_returns(obs)
+            policy_s += time.perf_counter() - tick
         # Once per rollout, not per step: at laptop sizes each small op costs ~10-50 µs.
         self.errors.add(torch.cat(motions), dict(zip(
             self.env.info.errors, torch.cat(errors).split(self.error_widths, dim=1),
@@ -210,7 +234,9 @@ class Trainer:
         term_sums = dict(zip(self.env.info.terms,
                              torch.stack(term_means).sum(0).tolist(), strict=True))
         collect = time.perf_counter() - start
-        losses = self.alg.update()
+        tick = time.perf_counter()
+        losses = self._update()
+        update_s = time.perf_counter() - tick
         finished = list(self.env.episode_records)
         self.env.episode_records.clear()
         for rec in finished:
@@ -231,8 +257,11 @@ class Trainer:
             logs["Episode/max_error_m"] = max(r.max_error for r in finished)
             logs["Episode/length_s"] = sum(r.frames for r in finished) / len(finished) * \
                 self.env.step_dt
-        logs["Perf/steps_per_s"] = steps * self.env.num_envs / (time.perf_counter() - start)
         logs["Perf/collect_s"] = collect
+        logs["Perf/physics_s"] = self.env.physics_s
+        logs["Perf/policy_s"] = policy_s
+        logs["Perf/task_s"] = collect - self.env.physics_s - policy_s
+        logs["Perf/update_s"] = update_s
         logs["Policy/learning_rate"] = float(self.alg.learning_rate)
         logs["Curriculum/termination_scale"] = float(self.env.termination_scale)
         if self.cfg.task.assist:
@@ -240,6 +269,8 @@ class Trainer:
         if self.alg.get_policy().distribution is not None:
             logs["Policy/action_std"] = float(self.alg.get_policy().output_std.detach().mean())
         logs.update(self._adapt())
+        logs["Perf/iteration_s"] = time.perf_counter() - start
+        logs["Perf/steps_per_s"] = steps * self.env.num_envs / logs["Perf/iteration_s"]
         return logs
 
     def train(self, progress=None, evaluate: Callable[[Callable], dict] | None = None) -> str:

@@ -7,6 +7,7 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from ams.task.env import TrackingEnv
+from ams.task.mirror import TaskMirror
 
 
 class RslEnv(VecEnv):
@@ -18,6 +19,9 @@ class RslEnv(VecEnv):
         self.device = "cpu"
         self.cfg = {}
         self._obs = env.reset()
+        # rsl-rl's symmetry extension hands this env to ams.task.mirror.augment.
+        self.mirror = TaskMirror(env.robot, env.bodies, len(env.cfg.command.future_steps),
+                                 env.cfg.observations.history)
 
     @property
     def episode_length_buf(self) -> torch.Tensor:  # type: ignore[override]

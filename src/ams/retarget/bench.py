@@ -19,6 +19,7 @@ from ams.retarget.pipeline import resample_points, retarget_points
 from ams.retarget.sources import read_bvh
 from ams.retarget.targets import K, Targets, build_targets
 from ams.robot import load_robot
+from ams.robot.g1 import DEFAULT_ROBOT
 
 
 def _ee_error(ik: FrameIK, qpos: np.ndarray, targets: Targets) -> np.ndarray:
@@ -45,7 +46,7 @@ def _timed(ik: FrameIK, targets: Targets, fps: float) -> tuple[float, np.ndarray
 
 
 def bench_retarget(clip: str = "01_01", frames: int = 500, fps: float = 50.0,
-                   robot: str = "g1_23dof") -> dict:
+                   robot: str = DEFAULT_ROBOT) -> dict:
     """One JSON-ready dict: warm-start frames/s and error, baseline, and their ratio."""
     human = read_bvh(cmu_bvh(clip))
     points = resample_points(human.keypoints(), human.fps, fps)[1:frames + 1]  # skip T-pose

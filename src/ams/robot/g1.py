@@ -113,3 +113,26 @@ def default_position(joint: str) -> float:
         if re.fullmatch(pattern, joint):
             return value
     return 0.0
+
+
+# Left-right mirror symmetry about the sagittal (x-z) plane. Left and right joints share
+# their axis directions, so a pitch joint (axis y) keeps its angle under the mirror and a
+# roll (axis x) or yaw (axis z) joint changes sign.
+def mirror_name(name: str) -> str:
+    """The name of the mirror twin: left_* ↔ right_*; unsided names are their own twin."""
+    if name.startswith("left_"):
+        return "right_" + name[len("left_"):]
+    if name.startswith("right_"):
+        return "left_" + name[len("right_"):]
+    return name
+
+
+def mirror_permutation(names: list[str] | tuple[str, ...]) -> list[int]:
+    """Index of each name's twin in ``names`` (for joints, bodies, feet alike)."""
+    index = {n: i for i, n in enumerate(names)}
+    return [index[mirror_name(n)] for n in names]
+
+
+def mirror_joint_sign(joint: str) -> float:
+    """How the angle of ``joint``'s twin relates to its own under the mirror."""
+    return -1.0 if ("_roll_" in joint or "_yaw_" in joint) else 1.0

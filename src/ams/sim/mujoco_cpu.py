@@ -47,7 +47,6 @@ class MujocoCpuBackend:
         # work wakes up to cold caches (on a VM, a descheduled vCPU), and the task maths that
         # follows the physics on it ran 2-3x slower than on a thread kept busy.
         self._pool = ThreadPoolExecutor(self.threads - 1) if self.threads > 1 else None
-        self._chunks = [np.arange(k, num_envs, self.threads) for k in range(self.threads)]
         model = robot.model
         nb = model.nbody - 1
         self._qadr = robot.qpos_adr
@@ -115,24 +114,32 @@ class MujocoCpuBackend:
         # Python→C call is a GIL release and re-acquire that the other workers wait on.
         mujoco.mj_step(model, data, self.decimation)
 
-    def _physics_chunk(self, envs: np.ndarray) -> None:
+    def _physics_one(self, env: int) -> None:
         """Only the substeps (the benchmark's baseline)."""
-        for env in envs:
-            self._substeps(self.models[env], self.datas[env])
+        self._substeps(self.models[env], self.datas[env])
 
-    def _derive_chunk(self, envs: np.ndarray) -> None:
+    def _step_one(self, env: int) -> None:
         """Substeps and kinematics: MuJoCo calls only, which release the GIL. Controls and
         copies, which hold it, stay on the calling thread: in the workers they contended
         for the GIL and cost several times their own time."""
-        for env in envs:
-            model, data = self.models[env], self.datas[env]
-            self._substeps(model, data)
-            self._derive(model, data)
+        model, data = self.models[env], self.datas[env]
+        self._substeps(model, data)
+        self._derive(model, data)
 
-    def _run(self, fn, envs_per_worker: list[np.ndarray]) -> None:
-        first, *rest = envs_per_worker
-        futures = [self._pool.submit(fn, envs) for envs in rest] if self._pool else []
-        fn(first)
+    def _run(self, fn) -> None:
+        """``fn(env)`` for every environment, the calling thread and the pool's threads
+        each taking the next environment not yet taken. A fixed split waited for whichever
+        thread the VM had descheduled; taking work as it comes lets the awake thread do more.
+        (Drawing from one range iterator is atomic under the GIL.)"""
+        envs = iter(range(self.num_envs))
+
+        def work() -> None:
+            for env in envs:
+                fn(env)
+
+        futures = [self._pool.submit(work) for _ in range(self.threads - 1)] \
+            if self._pool else []
+        work()
         for future in futures:
             future.result()
 
@@ -140,12 +147,12 @@ class MujocoCpuBackend:
     def step(self) -> None:
         for view, row in zip(self._ctrl_views, self.ctrl, strict=True):
             view[:] = row
-        self._run(self._derive_chunk, self._chunks)
+        self._run(self._step_one)
         self._copy_out(range(self.num_envs))
 
     def bare_physics_step(self) -> None:
         """Only ``mj_step`` × decimation on the same threads: the benchmark's baseline."""
-        self._run(self._physics_chunk, self._chunks)
+        self._run(self._physics_one)
 
     def set_targets(self, joint_targets: torch.Tensor) -> None:
         self.ctrl[:] = joint_targets.numpy(force=True)

@@ -9,6 +9,7 @@ import time
 import numpy as np
 import scipy.linalg
 
+from ams.robot.g1 import DEFAULT_ROBOT
 from ams.synth.config import SynthConfig
 from ams.synth.generate import Generator, _outcomes
 from ams.synth.optimise import optimise
@@ -39,7 +40,7 @@ def _step_times(generator: Generator, seed: int, repeats: int) -> tuple[float, f
     return banded_s, dense_s
 
 
-def bench_synth(robot: str = "g1_23dof", samples: int = 24, workers: int | None = None,
+def bench_synth(robot: str = DEFAULT_ROBOT, samples: int = 24, workers: int | None = None,
                 seed: int = 0, cfg: SynthConfig | None = None) -> dict:
     """Time ``samples`` clips after a warm-up of one clip per worker."""
     cfg = cfg or SynthConfig()

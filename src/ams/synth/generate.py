@@ -23,6 +23,7 @@ from ams.errors import AmsError
 from ams.motion.clip import Clip, clip_from_joints
 from ams.motion.library import Library
 from ams.robot import load_robot
+from ams.robot.g1 import DEFAULT_ROBOT
 from ams.synth.config import SynthConfig
 from ams.synth.optimise import optimise
 from ams.synth.problem import Problem, pin_support
@@ -185,7 +186,7 @@ def _outcomes(robot: str, cfg: SynthConfig, seed: int, start: int, workers: int
             index += batch
 
 
-def run_synth(out: Path, count: int, robot: str = "g1_23dof", seed: int = 0, workers: int = 1,
+def run_synth(out: Path, count: int, robot: str = DEFAULT_ROBOT, seed: int = 0, workers: int = 1,
               cfg: SynthConfig | None = None,
               on_outcome: Callable[[Outcome, RunSummary], None] | None = None,
               save_every: int = 1, split: str = "train") -> RunSummary:

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from ams.robot import load_robot
+from ams.robot.g1 import DEFAULT_ROBOT
 from ams.sim import MujocoCpuBackend
 from ams.task.config import task_preset
 from ams.task.env import TrackingEnv
@@ -25,7 +26,7 @@ GOAL_RATIO = 0.7
 GOAL_TASK_STEPS_PER_S = 4000
 
 
-def _copy_states(source: MujocoCpuBackend, target: MujocoCpuBackend) -> None:
+def copy_states(source: MujocoCpuBackend, target: MujocoCpuBackend) -> None:
     spec = mujoco.mjtState.mjSTATE_INTEGRATION
     state = np.zeros(mujoco.mj_stateSize(source.base_model, spec))
     for model, src, dst in zip(target.models, source.datas, target.datas, strict=True):
@@ -47,7 +48,7 @@ def _op_cost_us(before: Callable[[], object], samples: int = 40) -> float:
     return round(float(np.median(times)) * 1e6, 1)
 
 
-def bench_sim(robot_name: str = "g1_23dof", num_envs: int = 64, seconds: float = 10.0,
+def bench_sim(robot_name: str = DEFAULT_ROBOT, num_envs: int = 64, seconds: float = 10.0,
               threads: int | None = None, preset: str = "ams", steps_per_round: int = 25,
               compile_task: bool = True) -> dict:
     """Alternate rounds of ``steps_per_round`` bare physics steps and as many task steps,
@@ -75,7 +76,7 @@ def bench_sim(robot_name: str = "g1_23dof", num_envs: int = 64, seconds: float =
     task_times, physics_times = [], []
     deadline = time.perf_counter() + seconds
     while time.perf_counter() < deadline or len(task_times) < 3:
-        _copy_states(backend, physics)
+        copy_states(backend, physics)
         tick = time.perf_counter()
         for _ in range(steps_per_round):
             physics.bare_physics_step()

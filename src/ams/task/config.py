@@ -10,7 +10,21 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, field, replace
 
+from ams.robot.g1 import DEFAULT_ROBOT, VARIANTS
+from ams.sim.mujoco_cpu import DECIMATION
+
 BALANCE_SCOPES = ("none", "synthetic", "all")
+ACTION_OFFSETS = ("default", "reference", "feedforward")
+# The paper's failure rule: a rollout fails once the mean body position error exceeds this.
+FAILURE_DEVIATION_M = 0.5
+
+
+def check_choice(label: str, value: str, choices: tuple[str, ...]) -> None:
+    """Choice fields are checked when a config is built, so a typo never runs silently."""
+    if value not in choices:
+        from ams.errors import AmsError
+
+        raise AmsError(f"{label} must be one of {', '.join(choices)}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -34,6 +48,15 @@ class CommandConfig:
     # "feedforward": those joints plus the offset that supplies the frame's inverse-dynamics
     # torques (task/feedforward.py), so that the stance leg does not sag under the soft gains.
     action_offset: str = "default"
+    # PD target = offset + action_scale · effort / kp · a (BeyondMimic/mjlab's G1 scale),
+    # a clipped to ±action_clip; the joint-limit penalty starts at soft_limit_factor of
+    # each joint's range about its middle.
+    action_scale: float = 0.25
+    action_clip: float = 10.0
+    soft_limit_factor: float = 0.9
+
+    def __post_init__(self) -> None:
+        check_choice("command.action_offset", self.action_offset, ACTION_OFFSETS)
 
 
 @dataclass
@@ -47,7 +70,7 @@ class TerminationConfig:
     anchor_height: float = 0.25  # m, |z − ẑ| of the anchor body
     anchor_tilt: float = 0.8  # difference of projected gravity z (BeyondMimic)
     end_effector_height: float = 0.25  # m, feet and hands z deviation
-    mean_body_deviation: float = 0.5  # m, the paper's failure rule
+    mean_body_deviation: float = FAILURE_DEVIATION_M
     fall_height: float = 0.2  # m, pelvis below this is a fall
 
 
@@ -123,7 +146,7 @@ class AssistConfig:
 @dataclass
 class TaskConfig:
     preset: str = "ams"
-    robot: str = "g1_23dof"
+    robot: str = DEFAULT_ROBOT
     rewards: tuple[RewardTerm, ...] = (*GENERAL_TERMS, *BALANCE_PRIORS)
     balance_scope: str = "synthetic"  # where balance priors apply: none, synthetic, all
     command: CommandConfig = field(default_factory=CommandConfig)
@@ -131,11 +154,15 @@ class TaskConfig:
     terminations: TerminationConfig = field(default_factory=TerminationConfig)
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
     assist: AssistConfig | None = None  # off unless a training budget turns it on
-    decimation: int = 4
+    decimation: int = DECIMATION
     threads: int | None = None
     # Fuse the per-step torch maths with torch.compile (inductor, C++ on CPU): about 4× less
     # task time per step for a one-off compile of ~30-60 s; off for short runs and tests.
     compile: bool = False
+
+    def __post_init__(self) -> None:
+        check_choice("balance_scope", self.balance_scope, BALANCE_SCOPES)
+        check_choice("robot", self.robot, tuple(VARIANTS))
 
 
 PRESETS: dict[str, TaskConfig] = {

@@ -7,12 +7,12 @@ reset of finished environments (reference state initialisation) → observations
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
-from ams.errors import AmsError
 from ams.motion.clip import Clip
 from ams.robot import Robot
 from ams.robot.dynamics import GRAVITY
@@ -27,9 +27,6 @@ from ams.task.motions import MotionBank
 from ams.task.randomization import NUM_OBSERVED, Randomizer
 from ams.task.rewards import TERM_GROUPS
 from ams.torch_compile import compiled
-
-SOFT_LIMIT_FACTOR = 0.9
-ACTION_OFFSETS = ("default", "reference", "feedforward")
 
 
 def tracked_bodies(robot: Robot) -> list[str]:
@@ -89,19 +86,17 @@ class TrackingEnv:
         self.foot_sites_local = self._foot_site_offsets()
         self.end_effectors = [self.bodies.index(b) for b in self.bodies
                               if "ankle" in b or "wrist" in b]
-        if cfg.command.action_offset not in ACTION_OFFSETS:
-            raise AmsError(f"action_offset must be one of {', '.join(ACTION_OFFSETS)}, got "
-                           f"{cfg.command.action_offset!r}")
         self.bank = MotionBank(clips, robot, self.bodies, fps=1.0 / self.step_dt,
                                feedforward=cfg.command.action_offset == "feedforward")
         self.num_motions = self.bank.num_motions
         self.num_actions = robot.num_dof
         self.default_joint_pos = torch.tensor(robot.default_joint_pos, dtype=torch.float32)
-        self.action_scale = torch.tensor(0.25 * robot.effort_limit / robot.kp,
+        self.action_scale = torch.tensor(cfg.command.action_scale * robot.effort_limit / robot.kp,
                                          dtype=torch.float32)
         self.joint_limits = torch.tensor(robot.joint_limits, dtype=torch.float32)
         mid = robot.joint_limits.mean(1)
-        half = 0.5 * (robot.joint_limits[:, 1] - robot.joint_limits[:, 0]) * SOFT_LIMIT_FACTOR
+        half = 0.5 * (robot.joint_limits[:, 1] - robot.joint_limits[:, 0]) \
+            * cfg.command.soft_limit_factor
         self.soft_limits = torch.tensor(np.stack([mid - half, mid + half], 1),
                                         dtype=torch.float32)
         self.weight_n = float(robot.mass_kg * GRAVITY)
@@ -145,6 +140,9 @@ class TrackingEnv:
         # Put each step's StepContext (pre-reset state) in ``info.context``: evaluation
         # reads it; training does not need it.
         self.keep_context = False
+        # Seconds spent inside the physics (backend.step), summed; the trainer reads and
+        # resets it each iteration to split its time between physics, task maths and policy.
+        self.physics_s = 0.0
         self.spec = kernels.StepSpec(
             cfg=cfg, bank=self.bank, state_from=self.backend.state_from,
             body_index=self.body_index, anchor=self.anchor, feet=tuple(self.feet),
@@ -253,7 +251,9 @@ class TrackingEnv:
             due, delta = self.randomizer.pushes(self.episode_step.numpy() * self.step_dt)
             if len(due):
                 self.backend.add_root_velocity(due, delta)
+        tick = time.perf_counter()
         self.backend.step()
+        self.physics_s += time.perf_counter() - tick
         proposal = torch.multinomial(self.sampling_probs, self.num_envs, replacement=True,
                                      generator=self.generator)
         draws = torch.rand(self.num_envs, 4 + self.num_actions, generator=self.generator)

@@ -24,7 +24,6 @@ from ams.task.rewards import PENALTIES, TRACKING
 from ams.task.rotations import quat_to_matrix, rotate, rotate_inverse, rotation_vector
 from ams.task.terminations import terminations
 
-ACTION_CLIP = 10.0
 ASSIST_GYRATION_M = 0.1  # nominal radius of gyration that turns rotation gains into torque
 
 
@@ -121,7 +120,8 @@ def joint_targets(spec: StepSpec, actions: torch.Tensor, queue: torch.Tensor,
                   frame: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Actions → PD targets through the per-env action delay and calibration offset;
     returns (targets, the clipped actions, the new action queue)."""
-    actions = actions.float().clamp(-ACTION_CLIP, ACTION_CLIP)
+    clip = spec.cfg.command.action_clip
+    actions = actions.float().clamp(-clip, clip)
     queue = torch.cat([actions[None], queue[:-1]])
     applied = queue[delay, torch.arange(actions.shape[0])] if spec.delayed else actions
     base = action_base(spec, motion, frame)

@@ -1,0 +1,126 @@
+"""Left-right mirror symmetry: the G1's map, mirrored clips, and the observation mirror
+checked against the real environment stepping a clip and its mirror image."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import torch
+
+from ams.motion.clip import clip_from_joints
+from ams.robot import Robot
+from ams.robot.g1 import mirror_joint_sign, mirror_permutation
+from ams.task.config import task_preset
+from ams.task.env import TrackingEnv
+from ams.task.mirror import TaskMirror, augment, mirror_clip
+
+
+def lopsided_clip(robot: Robot, frames: int = 40):
+    """A clip that is nowhere symmetric: off-centre, turned, one leg and one arm moving."""
+    t = np.linspace(0.0, 1.0, frames)[:, None]
+    joints = np.tile(robot.default_joint_pos, (frames, 1))
+    col = {n: i for i, n in enumerate(robot.joint_names)}
+    joints[:, col["left_hip_roll_joint"]] += 0.15 * t[:, 0]
+    joints[:, col["left_knee_joint"]] += 0.3 * t[:, 0]
+    joints[:, col["waist_yaw_joint"]] += 0.2 * t[:, 0]
+    joints[:, col["right_shoulder_roll_joint"]] -= 0.5 * t[:, 0]
+    joints[:, col["right_elbow_joint"]] += 0.4 * t[:, 0]
+    yaw = 0.4 + 0.3 * t[:, 0]
+    quat = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=1)
+    root = np.concatenate([0.1 + 0.2 * t, 0.3 - 0.1 * t, np.full_like(t, 0.76)], axis=1)
+    return clip_from_joints(robot, name="lopsided", fps=50.0, root_pos=root, root_quat=quat,
+                            joint_pos=joints)
+
+
+def test_the_mirror_map_reflects_forward_kinematics(g1_23: Robot) -> None:
+    """Mirrored joint angles put every body at the reflection of its twin's place."""
+    model, data = g1_23.model, mujoco.MjData(g1_23.model)
+    perm = mirror_permutation(g1_23.joint_names)
+    signs = np.array([mirror_joint_sign(j) for j in g1_23.joint_names])
+    bodies = mirror_permutation(g1_23.body_names)
+    rng = np.random.default_rng(0)
+    lo, hi = g1_23.joint_limits.T
+    for _ in range(5):
+        q = rng.uniform(lo, hi)
+        positions = []
+        for joints in (q, q[perm] * signs):
+            data.qpos[:] = 0
+            data.qpos[3] = 1.0
+            data.qpos[g1_23.qpos_adr] = joints
+            mujoco.mj_kinematics(model, data)
+            positions.append(data.xpos[1:].copy())
+        reflected = positions[0][bodies] * np.array([1.0, -1.0, 1.0])
+        np.testing.assert_allclose(positions[1], reflected, atol=2e-3)
+
+
+def test_a_mirrored_clip_mirrors_back(g1_23: Robot) -> None:
+    clip = lopsided_clip(g1_23)
+    twice = mirror_clip(mirror_clip(clip, g1_23), g1_23)
+    np.testing.assert_allclose(twice.body_pos_w, clip.body_pos_w, atol=1e-9)
+    np.testing.assert_allclose(twice.joint_pos, clip.joint_pos)
+    mirrored = mirror_clip(clip, g1_23)
+    assert np.allclose(mirrored.root_pos[:, 1], -clip.root_pos[:, 1])
+    assert not np.allclose(mirrored.joint_pos, clip.joint_pos)
+
+
+def test_observations_of_the_mirrored_clip_are_the_mirrored_observations(g1_23: Robot) -> None:
+    """Two robots, one on a clip and one on its mirror image, started on the same frame and
+    driven by mirrored actions: each observation group of the second is the mirror of the
+    first's (exactly at the start, within the physics' own asymmetry after steps)."""
+    clip = lopsided_clip(g1_23)
+    cfg = task_preset("ams", compile=False)
+    cfg.command = dataclasses.replace(cfg.command, init_joint_noise=0.0, init_root_noise=0.0)
+    env = TrackingEnv(cfg, g1_23, [clip, mirror_clip(clip, g1_23)], num_envs=2, seed=0)
+    mirror = TaskMirror(g1_23, env.bodies, len(cfg.command.future_steps),
+                        cfg.observations.history)
+    obs = env.reset_to(torch.arange(2), torch.tensor([0, 1]), torch.tensor([5, 5]))
+    for group in ("teacher", "student"):
+        assert obs[group].shape[1] == len(mirror.groups[group][0])
+        torch.testing.assert_close(obs[group][1], mirror.observation(group, obs[group][0]),
+                                   atol=2e-3, rtol=0)
+    generator = torch.Generator().manual_seed(1)
+    for _ in range(3):
+        a = 0.3 * torch.randn(env.num_actions, generator=generator)
+        obs, _, dones, _ = env.step(torch.stack([a, mirror.actions(a)]))
+        assert not dones.any()
+    for group in ("teacher", "student"):
+        torch.testing.assert_close(obs[group][1], mirror.observation(group, obs[group][0]),
+                                   atol=0.05, rtol=0)
+    env.close()
+
+
+def test_augment_appends_the_mirror_image(g1_23: Robot) -> None:
+    from tensordict import TensorDict
+
+    class Env:
+        mirror = TaskMirror(g1_23, ["pelvis", "left_knee_link", "right_knee_link"], 1, 1)
+
+    size = len(Env.mirror.groups["teacher"][0])
+    obs = TensorDict({"teacher": torch.randn(4, size)}, batch_size=[4])
+    actions = torch.randn(4, g1_23.num_dof)
+    obs2, actions2 = augment(Env(), obs, actions)
+    assert obs2.batch_size[0] == 8 and actions2.shape == (8, g1_23.num_dof)
+    torch.testing.assert_close(obs2["teacher"][:4], obs["teacher"])
+    again = Env.mirror.observation("teacher", obs2["teacher"][4:])
+    torch.testing.assert_close(again, obs["teacher"])
+    torch.testing.assert_close(Env.mirror.actions(actions2[4:]), actions)
+
+
+def test_ams_motion_mirror_adds_the_mirrored_twins(g1_23: Robot, tmp_path) -> None:
+    from ams.motion.library import Library
+
+    from .conftest import run_ams
+
+    lib = Library(tmp_path / "lib")
+    lib.add(lopsided_clip(g1_23))
+    lib.save()
+    for _ in range(2):  # a second run finds the twin already there
+        result = run_ams("motion", "mirror", tmp_path / "lib")
+        assert result.returncode == 0, result.stderr
+    lib = Library.open(tmp_path / "lib")
+    assert sorted(lib.entries) == ["lopsided", "lopsided_mirrored"]
+    twin = lib.load("lopsided_mirrored")
+    np.testing.assert_allclose(twin.root_pos[:, 1], -lib.load("lopsided").root_pos[:, 1])
+    assert run_ams("motion", "check", tmp_path / "lib").returncode == 0
