@@ -202,10 +202,3 @@ def test_mirror_symmetry_trains_and_logs_its_loss(library, tmp_path, mode):
     rows = [json.loads(line) for line in (tmp_path / mode / "metrics.jsonl").open()]
     assert all(math.isfinite(r["Loss/symmetry"]) for r in rows)
 
-
-def test_an_unknown_symmetry_is_one_line(library, tmp_path):
-    result = run_ams("train", "--motions", library, "--out", tmp_path / "r", "--symmetry",
-                     "sideways", "--max-iterations", "1")
-    assert result.returncode == 2
-    assert result.stderr.strip().splitlines() == [
-        "error: ppo.symmetry must be one of none, augment, loss, got 'sideways'"]

@@ -377,6 +377,9 @@ def train(
     symmetry: Annotated[str | None, typer.Option(
         help="Left-right mirror symmetry: none, augment (mirrored samples) or loss "
              "(mirror loss); default: the budget's.")] = None,
+    action_offset: Annotated[str | None, typer.Option(
+        help="What a zero action commands: default (pose), reference (joints) or "
+             "feedforward (joints + inverse-dynamics offset); default: the budget's.")] = None,
     resume: Annotated[Path | None, typer.Option("--resume", help="Continue this run.")] = None,
 ) -> None:
     """Train a PPO teacher with adaptive sampling and adaptive reward shaping."""
@@ -388,7 +391,7 @@ def train(
         return session.new_teacher(preset, motions, out, budget, num_envs=num_envs,
                                    max_iterations=max_iterations, time_limit_min=time_limit,
                                    seed=seed, compile=compile_task, save_interval=save_interval,
-                                   symmetry=symmetry)
+                                   symmetry=symmetry, action_offset=action_offset)
 
     _start_or_resume(resume, new, max_iterations, time_limit, "teacher")
 

@@ -117,10 +117,11 @@ BUDGETS: dict[str, Budget] = {
 
 
 def train_config(preset: str = "ams", budget: str = "laptop", compile: bool | None = None,
-                 symmetry: str | None = None, **overrides) -> TrainConfig:
+                 symmetry: str | None = None, action_offset: str | None = None,
+                 **overrides) -> TrainConfig:
     """The resolved configuration of a preset under a budget, with overrides on top;
-    ``compile`` (torch.compile of the task maths) and ``symmetry`` (PpoConfig.symmetry)
-    default to the budget's choice."""
+    ``compile`` (torch.compile of the task maths), ``symmetry`` (PpoConfig.symmetry) and
+    ``action_offset`` (CommandConfig.action_offset) default to the budget's choice."""
     if preset not in TRAIN_PRESETS:
         raise AmsError(f"unknown preset {preset!r}; choose one of {', '.join(TRAIN_PRESETS)}")
     if budget not in BUDGETS:
@@ -128,7 +129,8 @@ def train_config(preset: str = "ams", budget: str = "laptop", compile: bool | No
     task_name, use_as, use_ars = TRAIN_PRESETS[preset]
     spec = BUDGETS[budget]
     task = task_preset(task_name)
-    task.command = dataclasses.replace(task.command, action_offset=spec.action_offset)
+    task.command = dataclasses.replace(task.command,
+                                       action_offset=action_offset or spec.action_offset)
     task.compile = spec.compile if compile is None else compile
     ppo = spec.ppo if symmetry is None else dataclasses.replace(spec.ppo, symmetry=symmetry)
     cfg = TrainConfig(
