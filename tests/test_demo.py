@@ -24,3 +24,12 @@ def test_demo_runs_the_whole_pipeline(tmp_path):
     for png in ("runs/teacher/training_curves.png", "eval_train/per_motion_errors.png",
                 "library/contact_sheet.png"):
         assert (tmp_path / png).stat().st_size > 1000
+    # Every clip has its row in the report, and the verdict names exactly the clips whose
+    # evaluation succeeded.
+    per_clip = text.split("## Per clip")[1]
+    for name in library.entries:
+        assert f"| {name} |" in per_clip
+    succeeded = [line.split(" | ")[0].strip("| ") for line in per_clip.splitlines()
+                 if line.startswith("| ") and " | yes | " in line]
+    assert summary["tracked_end_to_end"] == succeeded
+    assert ("No clip is tracked end to end" in per_clip) == (not succeeded)

@@ -55,6 +55,26 @@ def _library_table(library: Library) -> str:
     return "\n".join(lines)
 
 
+def _per_clip(out: Path, library: Library, splits: tuple[str, ...]) -> tuple[str, list[str]]:
+    """A table of every evaluated clip (frames tracked before the paper's failure rule, of
+    the clip's frames) and the names of the clips tracked end to end."""
+    import csv
+
+    lines = ["| clip | split | source | tracked end to end | frames tracked | g-MPJPE mm |",
+             "|---|---|---|---|---|---|"]
+    tracked = []
+    for split in splits:
+        with open(out / f"eval_{split}" / "per_motion.csv", newline="") as handle:
+            for row in csv.DictReader(handle):
+                success = row["success"] == "True"
+                tracked += [row["name"]] if success else []
+                total = library.entries[row["name"]].frames - 1  # steps 1..T-1 are judged
+                lines.append(f"| {row['name']} | {split} | {row['source']} | "
+                             f"{'yes' if success else 'no'} | {row['frames']} of {total} | "
+                             f"{float(row['g_mpjpe_mm']):.0f} |")
+    return "\n".join(lines), tracked
+
+
 def run_demo(out: Path, robot: str = DEFAULT_ROBOT, train_minutes: float = 8.0,
              num_envs: int = 64, synth_train: int = 8, synth_test: int = 2, workers: int = 2,
              log: Callable[[str], None] = print) -> Path:
@@ -84,6 +104,9 @@ def run_demo(out: Path, robot: str = DEFAULT_ROBOT, train_minutes: float = 8.0,
     for split in ("train", "test"):
         evals[split] = evaluate_policy(run, out / "library", out / f"eval_{split}", split=split)
     tables = {s: render(table_rows([out / f"eval_{s}"]))["md"] for s in evals}
+    per_clip, tracked = _per_clip(out, library, tuple(evals))
+    verdict = (f"Tracked end to end from frame 0: {', '.join(tracked)}." if tracked else
+               "No clip is tracked end to end from frame 0 yet.")
     report = [
         "# AMS demo report", "",
         f"Robot `{info['robot']}`: {info['num_dof']} DoF, {info['mass_kg']:.2f} kg, scene "
@@ -99,6 +122,7 @@ def run_demo(out: Path, robot: str = DEFAULT_ROBOT, train_minutes: float = 8.0,
         "![sampling probabilities](runs/teacher/sampling_probabilities.png)", "",
         "## Evaluation (paper metrics, Table I layout)", "",
         "Training clips:", "", tables["train"], "", "Held-out clips:", "", tables["test"], "",
+        "## Per clip", "", verdict, "", per_clip, "",
         "![per-motion errors](eval_train/per_motion_errors.png)", "",
         "Per-motion numbers: `eval_train/per_motion.csv`, `eval_test/per_motion.csv`.",
         "A short laptop run is a smoke test of the whole pipeline, not the paper's result.", "",
@@ -106,6 +130,6 @@ def run_demo(out: Path, robot: str = DEFAULT_ROBOT, train_minutes: float = 8.0,
     path = out / "report.md"
     write_text_atomic(path, "\n".join(report))
     write_text_atomic(out / "summary.json", json.dumps(
-        {"iterations": iterations, "stopped": reason,
+        {"iterations": iterations, "stopped": reason, "tracked_end_to_end": tracked,
          "eval": {s: e["groups"] for s, e in evals.items()}}, indent=1) + "\n")
     return path

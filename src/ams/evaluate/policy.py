@@ -5,10 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
 from ams.learn.config import config_from_run
+from ams.learn.models import build_model, model_spec
 from ams.learn.rundir import RunDir
 
 
@@ -23,18 +23,13 @@ class Policy:
         state = rundir.load_checkpoint()["algorithm"]
         p = self.config.ppo
         obs = TensorDict(example_obs, batch_size=[next(iter(example_obs.values())).shape[0]])
-        if self.kind == "teacher":
-            self.group = "teacher"
-            self.model = MLPModel(obs, {"actor": ["teacher"]}, "actor", num_actions,
-                                  list(p.hidden_dims), p.activation, obs_normalization=True,
-                                  distribution_cfg={"class_name":
-                                                    "rsl_rl.modules.GaussianDistribution"})
-            self.model.load_state_dict(state["actor_state_dict"])
-        else:
-            self.group = "student"
-            self.model = MLPModel(obs, {"student": ["student"]}, "student", num_actions,
-                                  list(p.hidden_dims), p.activation, obs_normalization=True)
-            self.model.load_state_dict(state["student_state_dict"])
+        # The deployable policy of each kind: the teacher's actor, the student.
+        group, obs_set, key = (("teacher", "actor", "actor_state_dict") if self.kind == "teacher"
+                               else ("student", "student", "student_state_dict"))
+        self.group = group
+        self.model = build_model(model_spec(p, stochastic=self.kind == "teacher"), obs,
+                                 {obs_set: [group]}, obs_set, num_actions)
+        self.model.load_state_dict(state[key])
         self.model.eval()
 
     @torch.no_grad()

@@ -9,6 +9,7 @@ from pathlib import Path
 from rsl_rl.algorithms import Distillation
 
 from ams.learn.config import TrainConfig
+from ams.learn.models import model_spec
 from ams.learn.train import Trainer, ppo_cfg
 from ams.motion.clip import Clip
 
@@ -23,9 +24,7 @@ def distill_cfg(cfg: TrainConfig, teacher_cfg: TrainConfig) -> dict:
                       "learning_rate": cfg.distill_learning_rate, "num_learning_epochs": 1,
                       "gradient_length": cfg.ppo.num_steps_per_env, "max_grad_norm": 1.0,
                       "loss_type": "mse"},
-        "student": {"class_name": "rsl_rl.models.MLPModel",
-                    "hidden_dims": list(cfg.ppo.hidden_dims), "activation": cfg.ppo.activation,
-                    "obs_normalization": True},
+        "student": model_spec(cfg.ppo, stochastic=False),
         "teacher": teacher,
     }
 
@@ -41,7 +40,7 @@ class Distiller(Trainer):
         self.teacher_state = teacher_state
         super().__init__(cfg, clips, out)
         self.alg.load(teacher_state["algorithm"], {"teacher": True}, strict=True)
-        # The teacher's sampling probabilities and σ tables carry over to the student.
+        # The teacher's sampling probabilities carry over (DAgger has no rewards, so no σ).
         if teacher_state["motion_names"] == self.motion_names:
             self.env.sampling_probs = teacher_state["sampling_probs"].clone()
 

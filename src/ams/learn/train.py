@@ -19,6 +19,7 @@ from torch.utils.tensorboard import SummaryWriter
 from ams.errors import AmsError
 from ams.learn.adaptive_sampling import MotionOutcomes, update_probabilities
 from ams.learn.config import TrainConfig, to_dict
+from ams.learn.models import model_spec
 from ams.learn.reward_shaping import ErrorTable, update_sigma
 from ams.learn.rundir import RunDir
 from ams.learn.start_bins import StartBins
@@ -56,8 +57,6 @@ def ppo_cfg(cfg: TrainConfig) -> dict:
     symmetry = None if p.symmetry == "none" else {
         "data_augmentation_func": augment, "use_data_augmentation": p.symmetry == "augment",
         "use_mirror_loss": p.symmetry == "loss", "mirror_loss_coeff": p.mirror_loss_coef}
-    model = {"class_name": "rsl_rl.models.MLPModel", "hidden_dims": list(p.hidden_dims),
-             "activation": p.activation, "obs_normalization": True}
     return {
         "num_steps_per_env": p.num_steps_per_env,
         "obs_groups": {"actor": ["teacher"], "critic": ["teacher"]},
@@ -70,9 +69,8 @@ def ppo_cfg(cfg: TrainConfig) -> dict:
             "clip_param": p.clip_param, "value_loss_coef": p.value_loss_coef,
             "max_grad_norm": p.max_grad_norm, "symmetry_cfg": symmetry,
         },
-        "actor": {**model, "distribution_cfg": {
-            "class_name": "rsl_rl.modules.GaussianDistribution", "init_std": p.init_std}},
-        "critic": dict(model),
+        "actor": model_spec(p, stochastic=True),
+        "critic": model_spec(p, stochastic=False),
     }
 
 

@@ -1,0 +1,72 @@
+"""`ams bench sim|train`: the task step and the training loop against bare physics."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ams.cli.common import (
+    RobotOpt,
+    bench_app,
+    console,
+)
+from ams.robot.g1 import DEFAULT_ROBOT
+
+
+@bench_app.command("sim")
+def bench_sim_command(
+    robot: RobotOpt = DEFAULT_ROBOT,
+    num_envs: Annotated[int, typer.Option(help="Parallel environments.")] = 64,
+    seconds: Annotated[float, typer.Option(help="Wall-clock budget, split between sides.")]
+    = 10.0,
+    threads: Annotated[int | None, typer.Option(help="Physics threads (default: all cores).")]
+    = None,
+    compile_task: Annotated[bool, typer.Option(
+        "--compile/--no-compile", help="Fuse the task maths with torch.compile, as training "
+        "does (the one-off compile is timed apart).")] = True,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Task env-steps/s (physics + observations + rewards) against bare mj_step x4."""
+    from ams.task.bench import bench_sim
+
+    result = bench_sim(robot, num_envs, seconds, threads, compile_task=compile_task)
+    if as_json:
+        print(json.dumps(result))
+        return
+    console.print(f"task {result['task_env_steps_per_s']:.0f} env-steps/s, physics "
+                  f"{result['physics_env_steps_per_s']:.0f} env-steps/s, ratio "
+                  f"{result['ratio']:.2f} ({result['num_envs']} envs, "
+                  f"{result['threads']} threads); "
+                  f"a tiny torch op takes {result['warm_op_us']:.0f} µs back to back, "
+                  f"{result['op_after_physics_us']:.0f} µs right after the physics")
+
+
+@bench_app.command("train")
+def bench_train_command(
+    motions: Annotated[Path | None, typer.Option(
+        help="Library whose train split is trained on (default: a standing clip).")] = None,
+    num_envs: Annotated[int | None, typer.Option(
+        help="Parallel environments (default: the laptop budget's).", min=1)] = None,
+    rounds: Annotated[int, typer.Option(help="Timed iterations.", min=1)] = 10,
+    warmup: Annotated[int, typer.Option(help="Untimed iterations first.", min=0)] = 3,
+    compile_task: Annotated[bool, typer.Option(
+        "--compile/--no-compile", help="torch.compile the task maths, as training does.")]
+    = True,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """End-to-end training env-steps/s (collection + update) against bare physics."""
+    from ams.learn.bench import bench_train
+
+    result = bench_train(motions, num_envs, rounds, warmup, compile_task=compile_task)
+    if as_json:
+        print(json.dumps(result))
+        return
+    shares = ", ".join(f"{k} {v:.0%}" for k, v in result["shares"].items())
+    console.print(f"training {result['train_env_steps_per_s']:.0f} env-steps/s, bare physics "
+                  f"{result['physics_env_steps_per_s']:.0f} env-steps/s, ratio "
+                  f"{result['ratio']:.2f} (goal {result['goal_ratio']}); an iteration "
+                  f"{result['iteration_s']:.2f} s: {shares}; physics in the loop "
+                  f"x{result['physics_in_loop_factor']:.2f} its bare time")

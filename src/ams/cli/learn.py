@@ -1,0 +1,117 @@
+"""`ams train` and `ams distill`: teacher and student runs with a progress bar."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ams.cli.common import (
+    CompileOpt,
+    EnvsOpt,
+    IterOpt,
+    SaveOpt,
+    SeedOpt,
+    TimeOpt,
+    console,
+)
+from ams.errors import AmsError
+
+
+def _run_training(trainer, label: str) -> None:
+    """Drive a trainer with a progress bar; Ctrl-C saves a checkpoint and stops."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    cfg = trainer.cfg
+    with Progress(TextColumn(f"[bold]{label}[/]"), BarColumn(),
+                  TextColumn("{task.completed}/{task.total} it"), TimeRemainingColumn(),
+                  TextColumn("{task.fields[status]}"), console=console) as bar:
+        task = bar.add_task(label, total=cfg.max_iterations, completed=trainer.iteration,
+                            status="")
+
+        last_eval: dict = {}
+
+        def update(iteration: int, logs: dict) -> None:
+            status = f"reward {logs.get('Reward/total', 0):.3f}"
+            if "Episode/length_s" in logs:
+                status += f" · episodes {logs['Episode/length_s']:.1f} s"
+            if "Eval/success_pct" in logs:
+                last_eval.update(logs)
+            if last_eval:
+                status += (f" · from frame 0: success {last_eval['Eval/success_pct']:.0f} %, "
+                           f"{last_eval['Eval/frames_tracked_pct']:.0f} % of frames")
+            bar.update(task, completed=iteration, status=status)
+
+        from ams.evaluate.curve import FrameZeroEvaluator
+
+        reason = trainer.train(update, FrameZeroEvaluator(trainer.cfg.task, trainer.clips))
+    console.print(f"{label} stopped ({reason}) at iteration {trainer.iteration}; "
+                  f"run folder {trainer.run.root}")
+
+
+def _start_or_resume(resume: Path | None, new, max_iterations: int | None,
+                     time_limit: float | None, label: str) -> None:
+    import torch
+
+    from ams.learn import session
+
+    torch.set_num_threads(1)
+    trainer = session.resume(resume, max_iterations, time_limit) if resume else new()
+    _run_training(trainer, label)
+
+
+def train(
+    motions: Annotated[Path | None, typer.Option("--motions", help="Motion library.")] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="New run folder.")] = None,
+    preset: Annotated[str, typer.Option(help="ams, general-only, all-rewards-all-data, "
+                                             "no-as, no-ars, no-adaptive, omnih2o, hub")]
+    = "ams",
+    budget: Annotated[str, typer.Option(help="laptop or gpu")] = "laptop",
+    num_envs: EnvsOpt = None, max_iterations: IterOpt = None, time_limit: TimeOpt = None,
+    seed: SeedOpt = None,
+    compile_task: CompileOpt = None,
+    save_interval: SaveOpt = None,
+    symmetry: Annotated[str | None, typer.Option(
+        help="Left-right mirror symmetry: none, augment (mirrored samples) or loss "
+             "(mirror loss); default: the budget's.")] = None,
+    action_offset: Annotated[str | None, typer.Option(
+        help="What a zero action commands: default (pose), reference (joints) or "
+             "feedforward (joints + inverse-dynamics offset); default: the budget's.")] = None,
+    resume: Annotated[Path | None, typer.Option("--resume", help="Continue this run.")] = None,
+) -> None:
+    """Train a PPO teacher with adaptive sampling and adaptive reward shaping."""
+    from ams.learn import session
+
+    def new():
+        if motions is None or out is None:
+            raise AmsError("ams train needs --motions LIB and --out RUN (or --resume RUN)")
+        return session.new_teacher(preset, motions, out, budget, num_envs=num_envs,
+                                   max_iterations=max_iterations, time_limit_min=time_limit,
+                                   seed=seed, compile=compile_task, save_interval=save_interval,
+                                   symmetry=symmetry, action_offset=action_offset)
+
+    _start_or_resume(resume, new, max_iterations, time_limit, "teacher")
+
+
+def distill(
+    teacher: Annotated[Path | None, typer.Option("--teacher", help="Teacher run folder.")]
+    = None,
+    out: Annotated[Path | None, typer.Option("--out", help="New student run folder.")] = None,
+    motions: Annotated[Path | None, typer.Option(help="Library (default: the teacher's).")]
+    = None,
+    num_envs: EnvsOpt = None, max_iterations: IterOpt = None, time_limit: TimeOpt = None,
+    seed: SeedOpt = None,
+    resume: Annotated[Path | None, typer.Option("--resume", help="Continue this run.")] = None,
+) -> None:
+    """Distil a deployable student from a teacher by DAgger."""
+    from ams.learn import session
+
+    def new():
+        if teacher is None or out is None:
+            raise AmsError("ams distill needs --teacher RUN and --out RUN2 (or --resume RUN2)")
+        return session.new_student(teacher, out, motions, num_envs=num_envs,
+                                   max_iterations=max_iterations, time_limit_min=time_limit,
+                                   seed=seed)
+
+    _start_or_resume(resume, new, max_iterations, time_limit, "student")
