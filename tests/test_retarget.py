@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ams.assets import ASSIMP_TESTMODELS, cmu_bvh, fetch_deb, joint_demos
 from ams.errors import AmsError, ClipError
 from ams.motion.library import Library
 from ams.motion.validate import check_clip
 from ams.retarget.bvh import parse_bvh
-from ams.retarget.data import ASSIMP_TESTMODELS, cmu_bvh, fetch_deb, joint_demos
 from ams.retarget.ik import FrameIK, FrameTargets, solve_clip
 from ams.retarget.pipeline import Result, _sole_heights, resample_points, retarget_points
 from ams.retarget.skeletons import KEYPOINTS, load_map

@@ -21,7 +21,7 @@ def build_library(lib_dir: Path, robot: str, synth_train: int, synth_test: int,
                   workers: int, log: Callable[[str], None]) -> Library:
     """Synthetic (Algorithm 1) + retargeted CMU clips for training; held out: synthetic
     clips of another seed and retargeted OMOMO box-carrying clips."""
-    from ams.retarget.data import cmu_bvh
+    from ams.assets import cmu_bvh
     from ams.retarget.run import Job, run_jobs
     from ams.synth.generate import run_synth
 

@@ -32,9 +32,8 @@ def motion_import(
 ) -> None:
     """Import motions into a library. All files are read before anything is written."""
     from ams.motion.clip import SOURCES
-    from ams.motion.importers import import_file
+    from ams.motion.importers import import_motions
     from ams.motion.library import SPLITS, Library
-    from ams.motion.validate import check_clip
     from ams.robot import load_robot
 
     positive("--fps", fps)
@@ -42,23 +41,11 @@ def motion_import(
         raise AmsError(f"--source must be one of {', '.join(SOURCES)}, got {source!r}")
     if split not in SPLITS:
         raise AmsError(f"--split must be one of {', '.join(SPLITS)}, got {split!r}")
-    files: list[Path] = []
-    for item in sources:
-        files += sorted(item.rglob("*.np[z]")) + sorted(item.rglob("*.pkl")) \
-            if item.is_dir() else [item]
-    if not files:
-        raise AmsError("no motion files found in " + ", ".join(map(str, sources)))
     library = Library(into)
     target = load_robot(robot)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        clips = []
-        for path in files:
-            for clip in import_file(path, target, fps, source):
-                problems = check_clip(clip)  # import refuses what check would refuse
-                if problems:
-                    raise AmsError(f"{path}: {clip.name}: {problems[0]}")
-                clips.append(clip)
+        clips = import_motions(sources, target, fps, source)
     report_warnings(caught)
     changed = 0
     for clip in clips:
@@ -75,27 +62,10 @@ def motion_mirror(
 ) -> None:
     """Add each clip's left-right mirror image (NAME_mirrored, same split) to the library."""
     from ams.motion.library import Library
-    from ams.motion.validate import check_clip
-    from ams.robot import load_robot
-    from ams.task.mirror import MIRRORED_SUFFIX, mirror_clip
+    from ams.task.mirror import mirror_library
 
-    lib = Library.open(library)
-    names = [n for n, e in lib.entries.items() if e.split == split
-             and not n.endswith(MIRRORED_SUFFIX)]
-    if not names:
-        raise AmsError(f"{library}: no clips to mirror in split {split!r}")
-    mirrored = []
-    for name in names:
-        problems = lib.verify_entry(lib.entries[name])
-        clip = None if problems else lib.load(name)
-        twin = None if problems else mirror_clip(clip, load_robot(clip.robot))
-        problems = problems or check_clip(twin)
-        if problems:
-            raise AmsError(f"{library}: clip {name!r}: {problems[0]}")
-        mirrored.append(twin)
-    changed = sum(lib.add(twin, split)[1] for twin in mirrored)
-    lib.save()
-    console.print(f"{len(mirrored)} mirrored clips in {library} ({changed} written)")
+    mirrored, changed = mirror_library(Library.open(library), split)
+    console.print(f"{mirrored} mirrored clips in {library} ({changed} written)")
 
 
 @motion_app.command("ls")
@@ -128,30 +98,10 @@ def motion_check(
     from ams.motion.library import MANIFEST, Library
     from ams.motion.validate import check_clip
 
-    problems: list[str] = []
-    valid = []
-    checked = 0
     if path.is_dir() or path.name == MANIFEST:
-        lib = Library.open(path if path.is_dir() else path.parent)
-        for entry in lib.entries.values():
-            checked += 1
-            found = lib.verify_entry(entry)
-            if not found:
-                try:
-                    clip = lib.load(entry.name)
-                    found = check_clip(clip)
-                    if clip.frames != entry.frames or abs(clip.fps - entry.fps) > 1e-9:
-                        found.append("frames or fps differ from the manifest")
-                    if not found:
-                        valid.append(clip)
-                except AmsError as exc:
-                    found = [str(exc)]
-            problems += [f"{entry.name}: {p}" for p in found]
-        for name in lib.unlisted_files():
-            checked += 1
-            problems.append(f"{name}: clip file not listed in {MANIFEST} (a lost import?)")
+        valid, problems, checked = Library.open(path if path.is_dir() else path.parent).check()
     else:
-        checked = 1
+        valid, problems, checked = [], [], 1
         try:
             clip = load_clip(path)
             problems = [f"{path}: {p}" for p in check_clip(clip)]

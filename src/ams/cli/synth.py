@@ -39,7 +39,7 @@ def synth(
 
     from ams.motion.library import Library
     from ams.synth.config import layout_config
-    from ams.synth.generate import existing_indices, run_synth
+    from ams.synth.generate import clip_name, existing_indices, run_synth
     from ams.synth.sheet import contact_sheet
 
     cfg = layout_config(fps, segment_s, hold_s, reverse)  # bad options: before any output
@@ -72,8 +72,7 @@ def synth(
                   f"clips of {robot} seed {seed} in {out}", soft_wrap=True)
     if sheet > 0:
         library = Library(out)
-        names = [f"synth_{robot}_s{seed}_{i:06d}"
-                 for i in existing_indices(library, robot, seed)[:sheet]]
+        names = [clip_name(robot, seed, i) for i in existing_indices(library, robot, seed)[:sheet]]
         path = contact_sheet([library.load(n) for n in names], out / "contact_sheet.png", cfg)
         console.print(f"contact sheet {path}", soft_wrap=True)
 

@@ -26,7 +26,6 @@ from ams.learn.start_bins import StartBins
 from ams.learn.vecenv import RslEnv
 from ams.motion.clip import Clip
 from ams.motion.library import Library
-from ams.motion.validate import check_clip
 from ams.robot import load_robot
 from ams.task.env import TrackingEnv
 from ams.task.mirror import augment
@@ -41,9 +40,7 @@ def load_library_clips(path: Path, splits: tuple[str, ...] = ("train",)) -> list
         raise AmsError(f"{path}: no clips in split(s) {', '.join(splits)}")
     clips = []
     for name in names:
-        problems = library.verify_entry(library.entries[name])
-        clip = None if problems else library.load(name)
-        problems = problems or check_clip(clip)
+        clip, problems = library.checked_clip(library.entries[name])
         if problems:
             raise AmsError(f"{path}: clip {name!r} is invalid: {problems[0]} "
                            f"(see ams motion check {path})")

@@ -252,3 +252,30 @@ def import_file(path: str | Path, robot: Robot, fps: float = DEFAULT_FPS,
                 source: str | None = None) -> list[Clip]:
     """Every motion in ``path`` as clips on ``robot``."""
     return [to_clip(raw, robot, fps, source) for raw in read_motions(path)]
+
+
+def motion_files(sources: list[Path]) -> list[Path]:
+    """The motion files named or found (recursively, .npz and .pkl) in folders."""
+    files: list[Path] = []
+    for item in sources:
+        files += sorted(item.rglob("*.np[z]")) + sorted(item.rglob("*.pkl")) \
+            if item.is_dir() else [item]
+    if not files:
+        raise ClipError("no motion files found in " + ", ".join(map(str, sources)))
+    return files
+
+
+def import_motions(sources: list[Path], robot: Robot, fps: float = DEFAULT_FPS,
+                   source: str | None = None) -> list[Clip]:
+    """Every clip of every file, each passing ``ams motion check``'s rules: an import
+    refuses what the check would refuse, before anything is written."""
+    from ams.motion.validate import check_clip
+
+    clips = []
+    for path in motion_files(sources):
+        for clip in import_file(path, robot, fps, source):
+            problems = check_clip(clip)
+            if problems:
+                raise ClipError(f"{path}: {clip.name}: {problems[0]}")
+            clips.append(clip)
+    return clips

@@ -154,3 +154,33 @@ class Library:
             return [f"file {entry.file} is missing"]
         digest = hashlib.sha256(path.read_bytes()).hexdigest()
         return [] if digest == entry.sha256 else ["sha256 differs from the manifest"]
+
+    def checked_clip(self, entry: Entry) -> tuple[Clip | None, list[str]]:
+        """The entry's clip and its problems: the manifest's (file, checksum), then every
+        rule of ``ams motion check`` and the manifest's frames and fps. No clip if any."""
+        from ams.motion.validate import check_clip
+
+        problems = self.verify_entry(entry)
+        if problems:
+            return None, problems
+        try:
+            clip = load_clip(self.path(entry.name))
+        except AmsError as exc:
+            return None, [str(exc)]
+        problems = check_clip(clip)
+        if clip.frames != entry.frames or abs(clip.fps - entry.fps) > 1e-9:
+            problems.append("frames or fps differ from the manifest")
+        return (None if problems else clip), problems
+
+    def check(self) -> tuple[list[Clip], list[str], int]:
+        """Every entry checked, and clip files the manifest does not list: (valid clips,
+        one line per problem, files checked)."""
+        valid, problems = [], []
+        for entry in self.entries.values():
+            clip, found = self.checked_clip(entry)
+            valid += [clip] if clip else []
+            problems += [f"{entry.name}: {p}" for p in found]
+        unlisted = self.unlisted_files()
+        problems += [f"{name}: clip file not listed in {MANIFEST} (a lost import?)"
+                     for name in unlisted]
+        return valid, problems, len(self.entries) + len(unlisted)

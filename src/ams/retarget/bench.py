@@ -13,7 +13,7 @@ import time
 import mujoco
 import numpy as np
 
-from ams.retarget.data import cmu_bvh
+from ams.assets import cmu_bvh
 from ams.retarget.ik import COLD_ITERATIONS, FrameIK, FrameTargets
 from ams.retarget.pipeline import resample_points, retarget_points
 from ams.retarget.sources import read_bvh

@@ -15,8 +15,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ams.errors import AmsError
 from ams.motion import quat
 from ams.motion.clip import Clip, clip_from_joints
+from ams.motion.library import Library
 from ams.robot import Robot
 from ams.robot.g1 import mirror_joint_sign, mirror_permutation
 
@@ -135,3 +137,26 @@ def mirror_clip(clip: Clip, robot: Robot) -> Clip:
     return clip_from_joints(robot, name=clip.name + MIRRORED_SUFFIX, fps=clip.fps, root_pos=root,
                             root_quat=root_quat, joint_pos=joints, source=clip.source,
                             support_foot=support, contacts=contacts)
+
+
+def mirror_library(library: Library, split: str = "train") -> tuple[int, int]:
+    """Add the mirror image of every clip of ``split`` (verified first, and each twin
+    passing ``ams motion check``) to ``library``; returns (twins, twins written)."""
+    from ams.motion.validate import check_clip
+    from ams.robot import load_robot
+
+    names = [n for n, e in library.entries.items() if e.split == split
+             and not n.endswith(MIRRORED_SUFFIX)]
+    if not names:
+        raise AmsError(f"{library.root}: no clips to mirror in split {split!r}")
+    twins = []
+    for name in names:
+        clip, problems = library.checked_clip(library.entries[name])
+        twin = None if clip is None else mirror_clip(clip, load_robot(clip.robot))
+        problems = problems or check_clip(twin)
+        if problems:
+            raise AmsError(f"{library.root}: clip {name!r}: {problems[0]}")
+        twins.append(twin)
+    changed = sum(library.add(twin, split)[1] for twin in twins)
+    library.save()
+    return len(twins), changed
