@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 AMS := $(VENV)/bin/ams
 PIP := $(PY) -m pip --disable-pip-version-check -q
 
-.PHONY: setup dev demo test lint clean
+.PHONY: setup dev demo test test-fast lint clean
 
 # Build .venv with the project (torch first: the CPU build 2.13.0 that pip finds on this disk).
 setup: $(VENV)/.setup-done
@@ -32,6 +32,10 @@ lint: dev
 
 test: dev lint
 	$(VENV)/bin/pytest
+
+# The inner loop: everything but the tests marked slow (about two minutes on two cores).
+test-fast: dev lint
+	$(VENV)/bin/pytest -m "not slow"
 
 clean:
 	rm -rf $(VENV) demo .pytest_cache .ruff_cache
