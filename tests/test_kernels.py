@@ -82,9 +82,9 @@ def test_evaluate_times_out_at_the_clips_last_frame(env):
     env.reset_to(torch.arange(n), motion, frame)
     out = kernels.evaluate(
         spec, env.backend.raw, motion, frame, torch.zeros(n, dtype=torch.long),
-        torch.zeros(n, j), torch.zeros(n, j), env.action_queue, env.sigma,
+        torch.zeros(n, j), torch.zeros(n, j), env.action_queue, env.adaptive.sigma,
         torch.ones(()), torch.zeros(n), torch.zeros(n), torch.zeros(n, dtype=torch.long),
-        env.start_probs, env.start_bin_frames, torch.full((n, 4 + j), 0.5))
+        env.adaptive.start_probs, env.adaptive.start_bin_frames, torch.full((n, 4 + j), 0.5))
     assert out.time_out.tolist() == [True, True, False]
     assert not out.terminated.any()
     assert out.dones.tolist() == [True, True, False]

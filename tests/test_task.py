@@ -293,7 +293,7 @@ def _pelvis_heights(robot, assist, scale: float, steps: int = 120) -> np.ndarray
     cfg.terminations = TerminationConfig(never, never, never, never, -never)
     cfg.command = dataclasses.replace(cfg.command, init_joint_noise=0.0, init_root_noise=0.0)
     env = TrackingEnv(cfg, robot, [standing_reference(robot, 4.0)], num_envs=2, seed=0)
-    env.assist_scale.fill_(scale)
+    env.adaptive.assist_scale.fill_(scale)
     env.reset_to(torch.arange(2), torch.zeros(2, dtype=torch.long), torch.zeros(2,
                                                                               dtype=torch.long))
     heights = []

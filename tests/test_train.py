@@ -72,9 +72,9 @@ def test_resume_continues_iterations_and_adaptive_state(teacher_run, tmp_path):
     state = RunDir(teacher_run).load_checkpoint()
     trainer = session.resume(teacher_run, max_iterations=3)
     assert trainer.iteration == 2
-    torch.testing.assert_close(trainer.env.sampling_probs, state["sampling_probs"])
+    torch.testing.assert_close(trainer.env.adaptive.sampling_probs, state["sampling_probs"])
     for key, table in state["sigma"].items():
-        torch.testing.assert_close(trainer.env.sigma[key], table)
+        torch.testing.assert_close(trainer.env.adaptive.sigma[key], table)
     assert trainer.alg.learning_rate == state["learning_rate"]
     normaliser = trainer.alg.get_policy().obs_normalizer
     saved = state["algorithm"]["actor_state_dict"]

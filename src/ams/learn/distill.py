@@ -42,7 +42,7 @@ class Distiller(Trainer):
         self.alg.load(teacher_state["algorithm"], {"teacher": True}, strict=True)
         # The teacher's sampling probabilities carry over (DAgger has no rewards, so no σ).
         if teacher_state["motion_names"] == self.motion_names:
-            self.env.sampling_probs = teacher_state["sampling_probs"].clone()
+            self.env.adaptive.sampling_probs = teacher_state["sampling_probs"].clone()
 
     def build_algorithm(self):
         return Distillation.construct_algorithm(self.venv.get_observations(), self.venv,

@@ -88,15 +88,14 @@ class Trainer:
             self.alg = self.build_algorithm()
         self.iteration = 0
         self.outcomes = MotionOutcomes(self.env.num_motions)
-        self.errors = ErrorTable({k: tuple(v.shape) for k, v in self.env.sigma.items()})
-        self.error_widths = [v.shape[1] for v in self.env.sigma.values()]
+        self.errors = ErrorTable({k: tuple(v.shape) for k, v in self.env.adaptive.sigma.items()})
         self.sigma_defaults = {t.name: float(t.sigma) for t in self.env.terms
                                if t.sigma is not None}
         self.start_bins = StartBins(self.env.bank.lengths, 1.0 / self.env.step_dt,
                                     cfg.start_bins) if cfg.start_bins else None
         if self.start_bins:
-            self.env.start_bin_frames = self.start_bins.bin_frames
-            self.env.start_probs = self.start_bins.probabilities()
+            self.env.adaptive.start_bin_frames = self.start_bins.bin_frames
+            self.env.adaptive.start_probs = self.start_bins.probabilities()
         self.motion_names = self.env.bank.names
         self.update_threads = os.cpu_count() or 1
 
@@ -108,8 +107,8 @@ class Trainer:
     def state_dict(self) -> dict:
         return {
             "algorithm": self.alg.save(), "learning_rate": self.alg.learning_rate,
-            "iteration": self.iteration, "sampling_probs": self.env.sampling_probs.clone(),
-            "sigma": {k: v.clone() for k, v in self.env.sigma.items()},
+            "iteration": self.iteration, "sampling_probs": self.env.adaptive.sampling_probs.clone(),
+            "sigma": {k: v.clone() for k, v in self.env.adaptive.sigma.items()},
             "outcomes": self.outcomes.state_dict(), "errors": self.errors.state_dict(),
             "motion_names": self.motion_names, "env_generator": self.env.generator.get_state(),
             "torch_rng": torch.get_rng_state(), "config": to_dict(self.cfg),
@@ -127,9 +126,9 @@ class Trainer:
         for group in self.alg.optimizer.param_groups:
             group["lr"] = state["learning_rate"]
         self.iteration = state["iteration"]
-        self.env.sampling_probs = state["sampling_probs"].clone()
+        self.env.adaptive.sampling_probs = state["sampling_probs"].clone()
         for key, value in state["sigma"].items():
-            self.env.sigma[key] = value.clone()
+            self.env.adaptive.sigma[key] = value.clone()
         self.outcomes.load_state_dict(state["outcomes"])
         self.errors.load_state_dict(state["errors"])
         self.env.generator.set_state(state["env_generator"])
@@ -162,22 +161,22 @@ class Trainer:
         if sampling and it % sampling.interval == 0:
             seen, failed, e_mean, e_max = self.outcomes.summary(sampling.fail_rate)
             if seen.any():
-                self.env.sampling_probs = update_probabilities(
-                    self.env.sampling_probs, failed, e_mean, e_max, seen, sampling)
+                self.env.adaptive.sampling_probs = update_probabilities(
+                    self.env.adaptive.sampling_probs, failed, e_mean, e_max, seen, sampling)
                 self.run.append_line("sampling_history.jsonl", {
                     "iteration": it, "motions": self.motion_names,
-                    "probs": self.env.sampling_probs.tolist()})
+                    "probs": self.env.adaptive.sampling_probs.tolist()})
             self.outcomes = MotionOutcomes(self.env.num_motions)
         if shaping and it % shaping.interval == 0:
-            update_sigma(self.env.sigma, self.sigma_defaults, self.errors, shaping)
+            update_sigma(self.env.adaptive.sigma, self.sigma_defaults, self.errors, shaping)
             self.errors.clear()
-        p = self.env.sampling_probs
+        p = self.env.adaptive.sampling_probs
         logs["Adaptive/sampling_entropy"] = float(-(p * p.clamp(min=1e-12).log()).sum()
                                                   / math.log(max(len(p), 2)))
         logs["Adaptive/sampling_max_prob"] = float(p.max())
         if self.start_bins:
             logs["Adaptive/start_bins_entropy"] = self.start_bins.entropy()
-        for name, table in self.env.sigma.items():
+        for name, table in self.env.adaptive.sigma.items():
             logs[f"Sigma/{name}_mean"] = float(table.mean())
             logs[f"Sigma/{name}_min"] = float(table.min())
         return logs
@@ -198,9 +197,9 @@ class Trainer:
         start = time.perf_counter()
         curriculum = self.cfg.termination_curriculum
         if curriculum:
-            self.env.termination_scale.fill_(curriculum.scale(self.iteration))
+            self.env.adaptive.termination_scale.fill_(curriculum.scale(self.iteration))
         if self.cfg.assist_curriculum:
-            self.env.assist_scale.fill_(self.cfg.assist_curriculum.scale(self.iteration))
+            self.env.adaptive.assist_scale.fill_(self.cfg.assist_curriculum.scale(self.iteration))
         obs = self.venv.get_observations()
         steps = self.cfg.ppo.num_steps_per_env
         motions, errors, term_means = [], [], []
@@ -223,17 +222,18 @@ class Trainer:
             self.alg.compute_returns(obs)
             policy_s += time.perf_counter() - tick
         # Once per rollout, not per step: at laptop sizes each small op costs ~10-50 µs.
+        # errors_packed holds info.errors side by side in that dict's order: split it by
+        # the same dict's widths, so each table is found by its term's name.
+        layout = {name: table.shape[1] for name, table in self.env.info.errors.items()}
         self.errors.add(torch.cat(motions), dict(zip(
-            self.env.info.errors, torch.cat(errors).split(self.error_widths, dim=1),
-            strict=True)))
+            layout, torch.cat(errors).split(list(layout.values()), dim=1), strict=True)))
         term_sums = dict(zip(self.env.info.terms,
                              torch.stack(term_means).sum(0).tolist(), strict=True))
         collect = time.perf_counter() - start
         tick = time.perf_counter()
         losses = self._update()
         update_s = time.perf_counter() - tick
-        finished = list(self.env.episode_records)
-        self.env.episode_records.clear()
+        finished = self.env.take_finished()
         for rec in finished:
             self.outcomes.add(rec.motion, rec.failed, rec.mean_error, rec.max_error)
         if self.start_bins:
@@ -241,7 +241,7 @@ class Trainer:
             self.start_bins.record(torch.tensor([r.motion for r in failed], dtype=torch.long),
                                    torch.tensor([r.end_frame for r in failed], dtype=torch.long))
             self.start_bins.update()
-            self.env.start_probs = self.start_bins.probabilities()
+            self.env.adaptive.start_probs = self.start_bins.probabilities()
         self.iteration += 1
         logs = {f"Loss/{k}": float(v) for k, v in losses.items()}
         logs.update({f"Reward/{k}": v / steps for k, v in term_sums.items()})
@@ -258,9 +258,9 @@ class Trainer:
         logs["Perf/task_s"] = collect - self.env.physics_s - policy_s
         logs["Perf/update_s"] = update_s
         logs["Policy/learning_rate"] = float(self.alg.learning_rate)
-        logs["Curriculum/termination_scale"] = float(self.env.termination_scale)
+        logs["Curriculum/termination_scale"] = float(self.env.adaptive.termination_scale)
         if self.cfg.task.assist:
-            logs["Curriculum/assist_scale"] = float(self.env.assist_scale)
+            logs["Curriculum/assist_scale"] = float(self.env.adaptive.assist_scale)
         if self.alg.get_policy().distribution is not None:
             logs["Policy/action_std"] = float(self.alg.get_policy().output_std.detach().mean())
         logs.update(self._adapt())
@@ -298,7 +298,8 @@ class Trainer:
             reason = "interrupted"
         finally:
             self.save()
-            self.run.write_adaptive(self.motion_names, self.env.sampling_probs, self.env.sigma)
+            adaptive = self.env.adaptive
+            self.run.write_adaptive(self.motion_names, adaptive.sampling_probs, adaptive.sigma)
             writer.close()
             self.env.close()
             from ams.learn.curves import sampling_evolution, training_curves

@@ -21,6 +21,7 @@ from ams.sim import MujocoCpuBackend
 from ams.sim.backend import SimBackend
 from ams.task import kernels
 from ams.task import observations as obs
+from ams.task.adaptive import AdaptiveState
 from ams.task.config import TaskConfig
 from ams.task.context import StepContext
 from ams.task.motions import MotionBank
@@ -109,13 +110,11 @@ class TrackingEnv:
         for t in tracking:
             mask = masks[TERM_GROUPS.get(t.name, "one")]
             self.shares[t.name] = mask.sum(1) / mask.sum()
-        self.sigma = {t.name: torch.full((self.num_motions, len(self.shares[t.name])),
-                                         float(t.sigma)) for t in tracking}
-        self.sampling_probs = torch.full((self.num_motions,), 1.0 / self.num_motions)
-        # Start frames within a clip: bins of start_bin_frames drawn by start_probs (M, B);
-        # one bin spanning every clip is uniform (learn/start_bins.py makes them adaptive).
-        self.start_bin_frames = int(self.bank.lengths.max())
-        self.start_probs = torch.ones(self.num_motions, 1)
+        sigma = {t.name: torch.full((self.num_motions, len(self.shares[t.name])),
+                                    float(t.sigma)) for t in tracking}
+        # What learning adapts (task/adaptive.py); learn/ changes nothing else of the env.
+        self.adaptive = AdaptiveState.initial(self.num_motions, sigma,
+                                              int(self.bank.lengths.max()))
         self.randomizer = Randomizer(cfg.randomization, num_envs, len(robot.body_names),
                                      robot.num_dof, robot.body_index("torso_link"), seed)
         n, j = num_envs, robot.num_dof
@@ -132,11 +131,6 @@ class TrackingEnv:
         self.episode_records: list[EpisodeRecord] = []
         self.max_episode_steps = int(round(cfg.command.max_episode_s / self.step_dt))
         self.info = StepInfo()
-        # Widens the tracking terminations (a training curriculum sets it; evaluation and
-        # the paper's rules use 1). A tensor, so that changing it never recompiles.
-        self.termination_scale = torch.ones(())
-        # Strength of the pelvis assist (TaskConfig.assist), set by a training curriculum.
-        self.assist_scale = torch.ones(())
         # Put each step's StepContext (pre-reset state) in ``info.context``: evaluation
         # reads it; training does not need it.
         self.keep_context = False
@@ -194,11 +188,12 @@ class TrackingEnv:
         """Reference state initialisation: a motion by sampling probability, a start frame
         uniformly over the clip. Draws for every row, keeps the ``ids`` ones (fixed shapes
         for the compiled maths); returns the mask of reset environments."""
-        motion = torch.multinomial(self.sampling_probs, self.num_envs, replacement=True,
+        adaptive = self.adaptive
+        motion = torch.multinomial(adaptive.sampling_probs, self.num_envs, replacement=True,
                                    generator=self.generator)
         u = torch.rand(2, self.num_envs, generator=self.generator)
-        frame = self.bank.start_frame(motion, u[0], u[1], self.start_probs,
-                                      self.start_bin_frames)
+        frame = self.bank.start_frame(motion, u[0], u[1], adaptive.start_probs,
+                                      adaptive.start_bin_frames)
         return self._start(ids, motion, frame)
 
     def reset_to(self, ids: torch.Tensor, motion: torch.Tensor, frame: torch.Tensor
@@ -246,7 +241,7 @@ class TrackingEnv:
         if self._assist is not None:
             self.backend.set_root_wrench(self._assist(
                 self.spec, self.backend.raw, self.motion, self.frame,
-                self.assist_scale).numpy())
+                self.adaptive.assist_scale).numpy())
         if self.randomizer.enabled:
             due, delta = self.randomizer.pushes(self.episode_step.numpy() * self.step_dt)
             if len(due):
@@ -254,14 +249,15 @@ class TrackingEnv:
         tick = time.perf_counter()
         self.backend.step()
         self.physics_s += time.perf_counter() - tick
-        proposal = torch.multinomial(self.sampling_probs, self.num_envs, replacement=True,
+        adaptive = self.adaptive
+        proposal = torch.multinomial(adaptive.sampling_probs, self.num_envs, replacement=True,
                                      generator=self.generator)
         draws = torch.rand(self.num_envs, 4 + self.num_actions, generator=self.generator)
         out = self._evaluate(
             self.spec, self.backend.raw, self.motion, self.frame, self.episode_step,
-            self.actions, self.last_actions, self.action_queue, self.sigma,
-            self.termination_scale, self.error_sum, self.error_max, proposal,
-            self.start_probs, self.start_bin_frames, draws,
+            self.actions, self.last_actions, self.action_queue, adaptive.sigma,
+            adaptive.termination_scale, self.error_sum, self.error_max, proposal,
+            adaptive.start_probs, adaptive.start_bin_frames, draws,
             self.keep_context)
         info = self.info
         info.terms, info.errors, info.terminations = out.terms, out.errors, out.rules
@@ -281,6 +277,11 @@ class TrackingEnv:
             self._reset_simulation(done_ids.numpy(), qpos, qvel)
         return self._observe(out.dones), out.rewards, out.dones, info
 
+    def take_finished(self) -> list[EpisodeRecord]:
+        """The episodes finished since the last call (for adaptive learning and logs)."""
+        finished, self.episode_records = self.episode_records, []
+        return finished
+
     def _observe(self, fresh: torch.Tensor) -> dict[str, torch.Tensor]:
         """Observations of the current state after the ``fresh`` environments were reset."""
         observed, self.history = self._observe_kernel(
@@ -291,25 +292,30 @@ class TrackingEnv:
     def reward(self, ctx: StepContext, terminated: torch.Tensor) -> torch.Tensor:
         """The weighted reward of a context (its terms and errors land in ``info``)."""
         total, self.info.terms, self.info.errors = kernels.rewards(
-            self.spec, ctx, terminated, self.sigma, self.motion)
+            self.spec, ctx, terminated, self.adaptive.sigma, self.motion)
         return total
 
     # -- exact resume ---------------------------------------------------------------------
     _EPISODE_FIELDS = ("motion", "frame", "episode_step", "actions", "last_actions",
-                       "action_queue", "history", "error_sum", "error_max", "start_probs",
-                       "sampling_probs", "termination_scale", "assist_scale")
+                       "action_queue", "history", "error_sum", "error_max")
 
     def state_dict(self) -> dict:
         """Everything a step reads that is not config: robots mid-episode, episode buffers,
         random generators, the randomisation drawn. A run resumed from it continues exactly."""
         return {"backend": self.backend.state_dict(), "randomizer": self.randomizer.state_dict(),
-                "generator": self.generator.get_state(),
+                "generator": self.generator.get_state(), "adaptive": self.adaptive.state_dict(),
                 **{k: getattr(self, k).clone() for k in self._EPISODE_FIELDS}}
 
     def load_state_dict(self, state: dict) -> None:
         for key in self._EPISODE_FIELDS:
             setattr(self, key, state[key].clone())
         self.generator.set_state(state["generator"])
+        adaptive = state.get("adaptive")
+        if adaptive is None:  # a checkpoint from before the adaptive state had its own home
+            adaptive = self.adaptive.state_dict() | {
+                k: state[k] for k in ("sampling_probs", "start_probs", "termination_scale",
+                                      "assist_scale") if k in state}
+        self.adaptive.load_state_dict(adaptive)
         self.randomizer.load_state_dict(state["randomizer"])
         if self.randomizer.enabled:
             self.backend.set_model_params(np.arange(self.num_envs), self.randomizer.params)
