@@ -158,7 +158,17 @@ def test_infeasible_target_rejected_with_reason(generator: Generator) -> None:
 
 def test_joint_limits_and_library_format(generator: Generator,
                                          accepted: list[Outcome]) -> None:
-    low, high = generator.robot.joint_limits.T
+    """Clips stay inside the soft joint ranges, where the tracking task's joint-limit
+    penalty is zero: a tracked reference is never penalised for being tracked."""
+    from ams.task.config import task_preset
+    from ams.task.env import TrackingEnv
+
+    low, high = generator.robot.soft_joint_limits.T
+    assert np.all(low > generator.robot.joint_limits[:, 0])
+    env = TrackingEnv(task_preset("ams"), generator.robot, [accepted[0].clip], 1)
+    np.testing.assert_allclose(env.soft_limits.numpy(), generator.robot.soft_joint_limits,
+                               atol=1e-6)  # the penalty's range is this range
+    env.close()
     for outcome in accepted:
         clip = outcome.clip
         assert clip is not None

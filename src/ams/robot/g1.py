@@ -12,6 +12,8 @@ import math
 import re
 from dataclasses import dataclass
 
+import numpy as np
+
 NATURAL_FREQ = 10.0 * 2.0 * math.pi
 DAMPING_RATIO = 2.0
 
@@ -71,6 +73,11 @@ DEFAULT_JOINT_POS: dict[str, float] = {
 }
 DEFAULT_ROOT_HEIGHT = 0.76
 
+# The share of each joint's range, about its middle, that the tasks treat as safe: the
+# tracking task's joint-limit penalty starts beyond it, so the motions we generate stay
+# inside it (a reference at the hard limit would be penalised for being tracked).
+SOFT_LIMIT_FACTOR = 0.9
+
 FOOT_BODIES = ("left_ankle_roll_link", "right_ankle_roll_link")
 FOOT_SITES = ("left_foot", "right_foot")
 ANCHOR_BODY = "torso_link"
@@ -99,6 +106,13 @@ VARIANTS: dict[str, Variant] = {
     "g1_29dof": Variant("g1_29dof", "g1.xml", 29),
 }
 DEFAULT_ROBOT = "g1_23dof"
+
+
+def soft_limits(limits: np.ndarray, factor: float = SOFT_LIMIT_FACTOR) -> np.ndarray:
+    """(J, 2) joint ranges shrunk to ``factor`` of their width about their middle."""
+    mid = limits.mean(1)
+    half = 0.5 * (limits[:, 1] - limits[:, 0]) * factor
+    return np.stack([mid - half, mid + half], 1)
 
 
 def motor_for(joint: str) -> Motor:

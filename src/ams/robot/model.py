@@ -51,6 +51,11 @@ class Robot:
         return len(self.joint_names)
 
     @property
+    def soft_joint_limits(self) -> np.ndarray:
+        """(J, 2) the ranges motions should stay in (``g1.SOFT_LIMIT_FACTOR``)."""
+        return g1.soft_limits(self.joint_limits)
+
+    @property
     def mass_kg(self) -> float:
         return float(self.model.body_subtreemass[0])
 

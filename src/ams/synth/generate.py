@@ -65,7 +65,7 @@ class Generator:
         refs = build_references(self.robot, self.cfg, sample)
         q, _, _ = optimise(self.problem, self.lm, sample, refs)
         adr = self.robot.qpos_adr
-        low, high = self.robot.joint_limits[:, 0], self.robot.joint_limits[:, 1]
+        low, high = self.robot.soft_joint_limits.T
         violation = float(np.maximum(low - q[:, adr], q[:, adr] - high).max(initial=0.0))
         q[:, adr] = np.clip(q[:, adr], low, high)
         return pin_support(self.problem, q), refs, max(violation, 0.0)

@@ -41,7 +41,7 @@ class Problem:
         hinge = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
         self.joint_dof = model.jnt_dofadr[hinge].copy()
         self.joint_qpos = robot.qpos_adr.copy()
-        self.low, self.high = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+        self.low, self.high = robot.soft_joint_limits.T  # inside the task's penalty
         self.datas = [mujoco.MjData(model) for _ in range(self.frames)]
         self.sites = [model.site(s).id for s in robot.foot_sites]
         collide = [g for g in range(model.ngeom)

@@ -58,7 +58,7 @@ def initial_pose(robot: Robot, cfg: SynthConfig, rng: np.random.Generator) -> np
     model = robot.model
     joints = robot.default_joint_pos.copy()
     leg = {f"{side}_{j}_joint" for side in ("left", "right") for j in LEG_JOINTS}
-    low, high = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+    low, high = robot.soft_joint_limits.T
     for j, name in enumerate(robot.joint_names):
         if name in leg:
             continue

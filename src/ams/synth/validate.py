@@ -99,7 +99,8 @@ def validate_segment(robot: Robot, cfg: SynthConfig, sample: Sample, refs: Refer
     d = support_distance(robot, kin.com[:, :2], feet_pos, feet_mat, contacts)
     deepest, other, bodies = contact_depths(robot, q, sample.support)
     joints = q[:, robot.qpos_adr]
-    excess = np.maximum(robot.joint_limits[:, 0] - joints, joints - robot.joint_limits[:, 1])
+    low, high = robot.soft_joint_limits.T
+    excess = np.maximum(low - joints, joints - high)
     speed = np.abs(np.diff(joints, axis=0)) * cfg.fps / robot.velocity_limit
     numbers = {
         "max_balance_m": float(d.max()),

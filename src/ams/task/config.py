@@ -10,7 +10,7 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, field, replace
 
-from ams.robot.g1 import DEFAULT_ROBOT, VARIANTS
+from ams.robot.g1 import DEFAULT_ROBOT, SOFT_LIMIT_FACTOR, VARIANTS
 from ams.sim.mujoco_cpu import DECIMATION
 
 BALANCE_SCOPES = ("none", "synthetic", "all")
@@ -53,7 +53,7 @@ class CommandConfig:
     # each joint's range about its middle.
     action_scale: float = 0.25
     action_clip: float = 10.0
-    soft_limit_factor: float = 0.9
+    soft_limit_factor: float = SOFT_LIMIT_FACTOR
 
     def __post_init__(self) -> None:
         check_choice("command.action_offset", self.action_offset, ACTION_OFFSETS)

@@ -16,6 +16,7 @@ import torch
 from ams.motion.clip import Clip
 from ams.robot import Robot
 from ams.robot.dynamics import GRAVITY
+from ams.robot.g1 import soft_limits
 from ams.robot.support import sole
 from ams.sim import MujocoCpuBackend
 from ams.sim.backend import SimBackend
@@ -95,10 +96,8 @@ class TrackingEnv:
         self.action_scale = torch.tensor(cfg.command.action_scale * robot.effort_limit / robot.kp,
                                          dtype=torch.float32)
         self.joint_limits = torch.tensor(robot.joint_limits, dtype=torch.float32)
-        mid = robot.joint_limits.mean(1)
-        half = 0.5 * (robot.joint_limits[:, 1] - robot.joint_limits[:, 0]) \
-            * cfg.command.soft_limit_factor
-        self.soft_limits = torch.tensor(np.stack([mid - half, mid + half], 1),
+        self.soft_limits = torch.tensor(soft_limits(robot.joint_limits,
+                                                    cfg.command.soft_limit_factor),
                                         dtype=torch.float32)
         self.weight_n = float(robot.mass_kg * GRAVITY)
         masks = self._body_groups()
