@@ -95,7 +95,8 @@ def test_foot_flat_while_in_contact(cmu_result: Result, g1_23: Robot) -> None:
 
 
 def test_joint_limits_and_speeds_held(cmu_result: Result, g1_23: Robot) -> None:
-    low, high = g1_23.joint_limits.T
+    """Inside the soft ranges (where the tracking task's joint-limit penalty is zero)."""
+    low, high = g1_23.soft_joint_limits.T
     for clip in cmu_result.clips:
         assert np.all(clip.joint_pos >= low - 1e-3) and np.all(clip.joint_pos <= high + 1e-3)
         assert np.all(np.abs(clip.joint_vel) <= g1_23.velocity_limit + 1e-3)

@@ -16,6 +16,7 @@ import numpy as np
 
 from ams.retarget.targets import FEET, K, RobotSkeleton, Targets
 from ams.robot import Robot
+from ams.robot.g1 import soft_limits
 
 # (frame type, frame name, keypoint or None, position cost, orientation cost)
 TASKS: tuple[tuple[str, str, str | None, float, float], ...] = (
@@ -83,7 +84,11 @@ def _ik_model(robot_name: str, mjcf: str) -> mujoco.MjModel:
         wrist = next(f"{side}_{n}" for n in WRIST_BODIES
                      if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{side}_{n}") >= 0)
         spec.body(wrist).add_site(name=f"ams_{side}_wrist", pos=[0.0, 0.0, 0.0])
-    return spec.compile()
+    ik = spec.compile()
+    # The IK keeps every joint inside the soft range the tracking task does not penalise.
+    hinge = ik.jnt_limited.astype(bool) & (ik.jnt_type == mujoco.mjtJoint.mjJNT_HINGE)
+    ik.jnt_range[hinge] = soft_limits(ik.jnt_range[hinge])
+    return ik
 
 
 def ik_model(robot: Robot) -> mujoco.MjModel:
