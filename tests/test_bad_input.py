@@ -12,6 +12,8 @@ import pytest
 
 from .conftest import run_ams, standing_clip
 
+pytestmark = pytest.mark.slow  # ~25 CLI subprocesses
+
 
 @pytest.fixture(scope="module")
 def world(tmp_path_factory, g1_23):

@@ -2,8 +2,12 @@
 
 import json
 
+import pytest
+
 from ams.demo import run_demo
 from ams.motion.library import Library
+
+pytestmark = pytest.mark.slow  # the whole pipeline end to end
 
 
 def test_demo_runs_the_whole_pipeline(tmp_path):

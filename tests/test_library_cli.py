@@ -139,6 +139,7 @@ def test_unknown_option_values_are_clear_errors(tmp_path, holosoma_paths):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_concurrent_imports_keep_every_clip(tmp_path, g1_23):
     """Two imports into one library at once: the manifest lists both writers' clips."""
     import subprocess

@@ -7,6 +7,7 @@ import dataclasses
 
 import mujoco
 import numpy as np
+import pytest
 import torch
 
 from ams.motion.clip import clip_from_joints
@@ -108,6 +109,7 @@ def test_augment_appends_the_mirror_image(g1_23: Robot) -> None:
     torch.testing.assert_close(Env.mirror.actions(actions2[4:]), actions)
 
 
+@pytest.mark.slow
 def test_ams_motion_mirror_adds_the_mirrored_twins(g1_23: Robot, tmp_path) -> None:
     from ams.motion.library import Library
 

@@ -369,6 +369,7 @@ def test_amass_body_model_folder_is_checked(tmp_path: Path) -> None:
         require_body_model(tmp_path)
 
 
+@pytest.mark.slow
 def test_bench_prints_one_json_object() -> None:
     result = run_ams("bench", "retarget", "--json", "--frames", "60")
     assert result.returncode == 0, result.stderr

@@ -4,6 +4,7 @@ import json
 
 import mujoco
 import numpy as np
+import pytest
 import torch
 
 from ams.sim import MujocoCpuBackend
@@ -93,6 +94,7 @@ def test_reset_matches_a_fresh_mujoco_reset_and_contact_forces_are_current(g1_23
         np.testing.assert_allclose(backend.cfrc[env], twin.cfrc_ext[1:], atol=1e-3)
 
 
+@pytest.mark.slow
 def test_bench_sim_prints_one_json_object() -> None:
     result = run_ams("bench", "sim", "--json", "--num-envs", "4", "--seconds", "0.3",
                      "--no-compile")

@@ -26,6 +26,8 @@ from .conftest import run_ams
 
 CFG = SynthConfig()
 
+pytestmark = pytest.mark.slow  # the generator solves real clips
+
 
 @pytest.fixture(scope="module")
 def generator() -> Generator:

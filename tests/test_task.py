@@ -243,6 +243,7 @@ def test_residual_actions_command_the_reference_joints(g1_23, real_clip_29, tmp_
         TrackingEnv(_preset(action_offset="sideways"), g1_23, [real], num_envs=1)
 
 
+@pytest.mark.slow
 def test_compiled_task_maths_match_eager(g1_23, stand):
     """`compile=True` (the laptop budget's setting) must change speed, never results:
     the same seed gives the same terminations and, to float rounding, the same numbers."""

@@ -14,6 +14,8 @@ from ams.task.motions import standing_reference
 
 from .conftest import run_ams
 
+pytestmark = pytest.mark.slow  # real PPO/DAgger runs and CLI subprocesses
+
 
 @pytest.fixture(scope="module")
 def library(tmp_path_factory, g1_23):
