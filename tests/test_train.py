@@ -204,3 +204,30 @@ def test_mirror_symmetry_trains_and_logs_its_loss(library, tmp_path, mode):
     rows = [json.loads(line) for line in (tmp_path / mode / "metrics.jsonl").open()]
     assert all(math.isfinite(r["Loss/symmetry"]) for r in rows)
 
+
+
+def test_the_best_frame_zero_policy_is_kept_and_evaluated(library, tmp_path):
+    from ams.evaluate.curve import FrameZeroEvaluator
+
+    trainer = session.new_teacher("ams", library, tmp_path / "run", **_teacher(
+        max_iterations=3, eval_interval=1))
+    trainer.train(None, FrameZeroEvaluator(trainer.cfg.task, trainer.clips))
+    best = RunDir(tmp_path / "run").best_score()
+    rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").open()]
+    scores = [(r["Eval/success_pct"], r["Eval/frames_tracked_pct"]) for r in rows]
+    first_best = scores.index(max(scores)) + 1  # the first iteration reaching the best score
+    assert best["iteration"] == first_best
+    assert (best["success_pct"], best["frames_tracked_pct"]) == max(scores)
+    result = run_ams("eval", "--policy", tmp_path / "run", "--motions", library, "--out",
+                     tmp_path / "ev", "--checkpoint", "best")
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    assert metrics["checkpoint"] == "best" and metrics["iteration"] == first_best
+    assert metrics["groups"]["all"]["success_pct"] == best["success_pct"]
+
+
+def test_eval_of_a_run_without_a_best_checkpoint_is_one_line(teacher_run, library, tmp_path):
+    result = run_ams("eval", "--policy", teacher_run, "--motions", library, "--out",
+                     tmp_path / "ev", "--checkpoint", "best")
+    assert result.returncode == 2 and "no best checkpoint" in result.stderr
+    assert not (tmp_path / "ev").exists()

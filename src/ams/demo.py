@@ -79,9 +79,11 @@ def run_demo(out: Path, robot: str = DEFAULT_ROBOT, train_minutes: float = 8.0,
              num_envs: int = 64, synth_train: int = 8, synth_test: int = 2, workers: int = 2,
              log: Callable[[str], None] = print) -> Path:
     """Everything the pipeline can do, at laptop scale; returns the report's path."""
+    from ams.evaluate.curve import FrameZeroEvaluator
     from ams.evaluate.run import evaluate_policy
     from ams.evaluate.table import render, table_rows
     from ams.learn import session
+    from ams.learn.rundir import RunDir
     from ams.robot import load_robot
 
     info = load_robot(robot).info()
@@ -97,12 +99,20 @@ def run_demo(out: Path, robot: str = DEFAULT_ROBOT, train_minutes: float = 8.0,
     log(f"train: PPO teacher (preset ams) for {train_minutes:g} min")
     reason = trainer.train(lambda it, logs: log(f"  iteration {it}: reward "
                                                 f"{logs.get('Reward/total', 0):.3f}")
-                           if it % 25 == 0 else None)
+                           if it % 25 == 0 else None,
+                           FrameZeroEvaluator(trainer.cfg.task, trainer.clips))
     iterations = trainer.iteration
     log("eval: training clips and held-out clips")
+    # The run's best frame-0 evaluation on the training clips, when it logged one: model
+    # selection on training data only; the held-out clips judge it as they judge any policy.
+    best = RunDir(run).best_score()
+    checkpoint = "best" if best else "latest"
     evals = {}
     for split in ("train", "test"):
-        evals[split] = evaluate_policy(run, out / "library", out / f"eval_{split}", split=split)
+        evals[split] = evaluate_policy(run, out / "library", out / f"eval_{split}", split=split,
+                                       checkpoint=checkpoint)
+    chosen = (f"the checkpoint of iteration {best['iteration']}, the best frame-0 evaluation "
+              f"on the training clips during training" if best else "the last checkpoint")
     tables = {s: render(table_rows([out / f"eval_{s}"]))["md"] for s in evals}
     per_clip, tracked = _per_clip(out, library, tuple(evals))
     verdict = (f"Tracked end to end from frame 0: {', '.join(tracked)}." if tracked else
@@ -121,6 +131,7 @@ def run_demo(out: Path, robot: str = DEFAULT_ROBOT, train_minutes: float = 8.0,
         f"({reason}).", "", "![training curves](runs/teacher/training_curves.png)", "",
         "![sampling probabilities](runs/teacher/sampling_probabilities.png)", "",
         "## Evaluation (paper metrics, Table I layout)", "",
+        f"Policy evaluated: {chosen}.", "",
         "Training clips:", "", tables["train"], "", "Held-out clips:", "", tables["test"], "",
         "## Per clip", "", verdict, "", per_clip, "",
         "![per-motion errors](eval_train/per_motion_errors.png)", "",
@@ -131,5 +142,6 @@ def run_demo(out: Path, robot: str = DEFAULT_ROBOT, train_minutes: float = 8.0,
     write_text_atomic(path, "\n".join(report))
     write_text_atomic(out / "summary.json", json.dumps(
         {"iterations": iterations, "stopped": reason, "tracked_end_to_end": tracked,
+         "checkpoint": checkpoint, "checkpoint_iteration": evals["train"]["iteration"],
          "eval": {s: e["groups"] for s, e in evals.items()}}, indent=1) + "\n")
     return path

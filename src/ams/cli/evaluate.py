@@ -26,6 +26,9 @@ def eval_command(
     randomize: Annotated[bool, typer.Option(help="Domain randomisation on.")] = False,
     save_rollouts: Annotated[bool, typer.Option(help="Write each rollout's frames.")] = False,
     seed: SeedOpt = None,
+    checkpoint: Annotated[str, typer.Option(
+        help="latest (the run's last state) or best (its best frame-0 evaluation on the "
+             "training clips, kept by ams train)")] = "latest",
 ) -> None:
     """Evaluate a policy with the paper's metrics per split (MoCap, Synthetic, All, OOD)."""
     import torch
@@ -34,7 +37,8 @@ def eval_command(
     from ams.evaluate.table import render, table_rows
 
     torch.set_num_threads(1)
-    evaluate_policy(policy, motions, out, split, randomize, save_rollouts, seed or 0)
+    evaluate_policy(policy, motions, out, split, randomize, save_rollouts, seed or 0,
+                    checkpoint)
     print(render(table_rows([out]))["md"], end="")
     console.print(f"metrics in {out / 'metrics.json'}, per motion in {out / 'per_motion.csv'}")
 

@@ -15,12 +15,15 @@ from ams.learn.rundir import RunDir
 class Policy:
     """obs dict → deterministic actions, with the run's own observation normaliser."""
 
-    def __init__(self, run: Path, example_obs: dict[str, torch.Tensor], num_actions: int):
+    def __init__(self, run: Path, example_obs: dict[str, torch.Tensor], num_actions: int,
+                 checkpoint: str = "latest"):
         rundir = RunDir(run)
         meta = rundir.read_config()
         self.kind = meta["kind"]
         self.config = config_from_run(meta, run)
-        state = rundir.load_checkpoint()["algorithm"]
+        loaded = rundir.load_checkpoint(rundir.checkpoint_path(checkpoint))
+        self.iteration = int(loaded["iteration"])
+        state = loaded["algorithm"]
         p = self.config.ppo
         obs = TensorDict(example_obs, batch_size=[next(iter(example_obs.values())).shape[0]])
         # The deployable policy of each kind: the teacher's actor, the student.

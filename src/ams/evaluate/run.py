@@ -25,8 +25,12 @@ PER_MOTION_FIELDS = ("name", "source", "split", "success", "frames", "g_mpjpe_mm
 
 
 def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | None = None,
-                    randomize: bool = False, save_rollouts: bool = False, seed: int = 0) -> dict:
-    meta = RunDir(policy_run).read_config()
+                    randomize: bool = False, save_rollouts: bool = False, seed: int = 0,
+                    checkpoint: str = "latest") -> dict:
+    """``checkpoint``: the run's ``latest`` state or its ``best`` frame-0 evaluation."""
+    rundir = RunDir(policy_run)
+    meta = rundir.read_config()
+    rundir.checkpoint_path(checkpoint)  # a missing one is an error before anything is written
     library = Library.open(motions)
     names = sorted(n for n, e in library.entries.items() if split is None or e.split == split)
     if not names:
@@ -34,13 +38,19 @@ def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | Non
     clips = [library.load(n) for n in names]
     splits = [library.entries[n].split for n in names]
     task = config_from_run(meta, policy_run).task
-    rollouts = run_rollouts(task, clips, splits,
-                            lambda obs, n: Policy(policy_run, obs, n), randomize, seed=seed)
+    loaded: list[Policy] = []
+
+    def make_policy(obs: dict, num_actions: int) -> Policy:
+        loaded.append(Policy(policy_run, obs, num_actions, checkpoint))
+        return loaded[-1]
+
+    rollouts = run_rollouts(task, clips, splits, make_policy, randomize, seed=seed)
     results = [evaluate_rollout(r) for r in rollouts]
     summary = {
         "policy": str(policy_run.resolve()), "kind": meta["kind"],
         "preset": meta["train"]["preset"], "motions": str(motions.resolve()),
         "split": split or "all", "randomize": randomize, "seed": seed,
+        "checkpoint": checkpoint, "iteration": loaded[0].iteration,
         "failed_rollouts": "errors counted up to and including the failure frame",
         "groups": by_split(results),
     }

@@ -16,6 +16,7 @@ from ams.errors import AmsError
 CONFIG = "config.json"
 # What every checkpoint of ours holds (Trainer.state_dict); anything else is refused.
 CHECKPOINT_KEYS = ("algorithm", "iteration", "motion_names", "config")
+CHECKPOINTS = ("latest", "best")  # what `ams eval --checkpoint` may name
 
 
 class RunDir:
@@ -65,6 +66,31 @@ class RunDir:
         if not found:
             raise AmsError(f"{self.root}: no checkpoint to resume from")
         return found[-1]
+
+    def save_best(self, state: dict, score: dict) -> None:
+        """The checkpoint whose frame-0 evaluation on the training clips is the best so far
+        (``score``: iteration, success and frames tracked, written beside it)."""
+        buffer = io.BytesIO()
+        torch.save(state, buffer)
+        with atomic_write(self.checkpoints / "best.pt") as handle:
+            handle.write(buffer.getvalue())
+        write_text_atomic(self.checkpoints / "best.json", json.dumps(score, indent=1) + "\n")
+
+    def checkpoint_path(self, which: str = "latest") -> Path:
+        """``latest`` (the run's last state) or ``best`` (its best frame-0 evaluation)."""
+        if which not in CHECKPOINTS:
+            raise AmsError(f"--checkpoint must be one of {', '.join(CHECKPOINTS)}, got {which!r}")
+        if which == "latest":
+            return self.latest_checkpoint()
+        best = self.checkpoints / "best.pt"
+        if not best.exists():
+            raise AmsError(f"{self.root}: no best checkpoint (the run logged no frame-0 "
+                           "evaluation; train with eval_interval > 0)")
+        return best
+
+    def best_score(self) -> dict | None:
+        path = self.checkpoints / "best.json"
+        return json.loads(path.read_text()) if path.exists() else None
 
     def has_checkpoint(self) -> bool:
         return (self.checkpoints / "latest.pt").exists() or any(

@@ -98,6 +98,7 @@ class Trainer:
             self.env.adaptive.start_probs = self.start_bins.probabilities()
         self.motion_names = self.env.bank.names
         self.update_threads = os.cpu_count() or 1
+        self.best_score: tuple[float, float] | None = None  # of the best frame-0 evaluation
 
     def build_algorithm(self):
         return PPO.construct_algorithm(self.venv.get_observations(), self.venv,
@@ -113,6 +114,7 @@ class Trainer:
             "motion_names": self.motion_names, "env_generator": self.env.generator.get_state(),
             "torch_rng": torch.get_rng_state(), "config": to_dict(self.cfg),
             "start_bins": self.start_bins.state_dict() if self.start_bins else None,
+            "best_score": list(self.best_score) if self.best_score else None,
             # The robots mid-episode and the observations the next rollout starts from.
             "env": self.env.state_dict(), "observations": dict(self.venv._obs),
         }
@@ -133,6 +135,8 @@ class Trainer:
         self.errors.load_state_dict(state["errors"])
         self.env.generator.set_state(state["env_generator"])
         torch.set_rng_state(state["torch_rng"])
+        best = state.get("best_score")
+        self.best_score = (float(best[0]), float(best[1])) if best else None
         if self.start_bins and state.get("start_bins"):
             self.start_bins.load_state_dict(state["start_bins"])
         if "env" in state:
@@ -152,6 +156,18 @@ class Trainer:
 
     def save(self) -> Path:
         return self.run.save_checkpoint(self.state_dict(), self.iteration)
+
+    def _keep_if_best(self, logs: dict[str, float]) -> None:
+        """Keep the policy whose frame-0 evaluation is the best so far (success first,
+        then frames tracked): on a few clips the curve moves by tens of points between
+        evaluations, and the last iteration is rarely the best policy the run found."""
+        score = (logs["Eval/success_pct"], logs["Eval/frames_tracked_pct"])
+        if self.best_score is not None and score <= self.best_score:
+            return
+        self.best_score = score
+        self.run.save_best(self.state_dict(), {
+            "iteration": self.iteration, "success_pct": score[0],
+            "frames_tracked_pct": score[1]})
 
     # -- adaptive learning ---------------------------------------------------------------
     def _adapt(self) -> dict[str, float]:
@@ -285,6 +301,7 @@ class Trainer:
                 logs = self.iterate()
                 if evaluate and cfg.eval_interval and self.iteration % cfg.eval_interval == 0:
                     logs.update(evaluate(self.eval_policy()))
+                    self._keep_if_best(logs)
                 for key, value in logs.items():
                     writer.add_scalar(key, value, self.iteration)
                 self.run.append_metrics({"iteration": self.iteration, **logs})
