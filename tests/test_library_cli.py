@@ -54,6 +54,7 @@ def test_ls_prints_counts_and_seconds(library):
     assert f"{total:.1f}" in result.stdout
 
 
+@pytest.mark.slow
 def test_check_reports_each_problem_and_fails(g1_23, tmp_path):
     good = standing_clip(g1_23, name="good")
     good.save(tmp_path / "good.npz")
@@ -115,6 +116,7 @@ def _bad_inputs(tmp_path, real_npz):
     return cases
 
 
+@pytest.mark.slow
 def test_bad_input_is_one_line_and_leaves_the_library_untouched(library, holosoma_paths,
                                                                  tmp_path):
     before = {p.name: p.read_bytes() for p in library.iterdir()}

@@ -90,6 +90,7 @@ def test_table_renders_from_saved_metrics_with_best_bold(tmp_path):
     assert result.returncode == 2 and "no metrics.json" in result.stderr
 
 
+@pytest.mark.slow
 def test_eval_writes_metrics_csv_and_rollouts_that_recompute(tmp_path, g1_23):
     import csv
 
@@ -120,6 +121,7 @@ def test_eval_writes_metrics_csv_and_rollouts_that_recompute(tmp_path, g1_23):
         assert again.frames == int(row["frames"])
 
 
+@pytest.mark.slow
 def test_ablate_trains_evaluates_and_tabulates_each_row(tmp_path, g1_23):
     from ams.evaluate.ablate import run_ablation
     from ams.motion.library import Library

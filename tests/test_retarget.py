@@ -323,6 +323,7 @@ def test_broken_bvh_is_one_clear_error(tmp_path: Path, case: str, message: str) 
 # --- the command line -------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_cli_retargets_into_a_library_and_resumes(tmp_path: Path) -> None:
     source = tmp_path / "walk_jump.bvh"
     source.write_text(_bvh_text(480))  # 4 s at 120 fps
@@ -432,6 +433,7 @@ def test_amass_forward_kinematics_of_the_body_model(tmp_path: Path) -> None:
     np.testing.assert_allclose(positions[2, untouched], positions[1, untouched], atol=1e-12)
 
 
+@pytest.mark.slow
 def test_cli_retargets_an_amass_clip_with_the_users_body_model(tmp_path: Path) -> None:
     from ams.motion.library import Library
     from ams.motion.validate import check_clip

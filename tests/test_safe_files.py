@@ -88,6 +88,7 @@ def test_crafted_pickles_are_refused_and_run_nothing(tmp_path, name):
     assert not (tmp_path / "marker").exists()
 
 
+@pytest.mark.slow
 def test_import_of_crafted_pickles_runs_nothing_from_files_or_folders(tmp_path):
     folder = tmp_path / "incoming"
     folder.mkdir()

@@ -140,6 +140,7 @@ def test_the_com_support_reward_measures_the_same_distance(g1_23) -> None:
         assert (d > 0).any()
 
 
+@pytest.mark.slow
 def test_motion_check_dynamic_reports_each_clip(g1_23, tmp_path) -> None:
     standing_clip(g1_23, frames=30).save(tmp_path / "stand.npz")
     _leaning(g1_23, 0.35).save(tmp_path / "lean.npz")
