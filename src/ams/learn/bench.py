@@ -11,7 +11,6 @@ the time beyond the physics goes.
 from __future__ import annotations
 
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +21,7 @@ from ams.learn.train import Trainer, load_library_clips
 from ams.robot import load_robot
 from ams.robot.g1 import DEFAULT_ROBOT
 from ams.sim import MujocoCpuBackend
-from ams.task.bench import copy_states
+from ams.task.bench import bare_physics_seconds
 from ams.task.motions import standing_reference
 
 GOAL_RATIO = 0.5
@@ -52,11 +51,7 @@ def bench_train(motions: Path | None = None, num_envs: int | None = None, rounds
         physics_times, iteration_times = [], []
         phases = {p: [] for p in PHASES}
         for _ in range(rounds):
-            copy_states(backend, physics)
-            tick = time.perf_counter()
-            for _ in range(steps):
-                physics.bare_physics_step()
-            physics_times.append(time.perf_counter() - tick)
+            physics_times.append(bare_physics_seconds(backend, physics, steps))
             logs = trainer.iterate()
             iteration_times.append(logs["Perf/iteration_s"])
             for phase in PHASES:

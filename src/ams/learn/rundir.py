@@ -48,13 +48,18 @@ class RunDir:
                            "motions and a train section)")
         return data
 
-    def save_checkpoint(self, state: dict, iteration: int) -> Path:
+    @staticmethod
+    def _write_state(state: dict, *targets: Path) -> None:
+        """Serialise ``state`` once and write it to each target, atomically."""
         buffer = io.BytesIO()
         torch.save(state, buffer)
-        path = self.checkpoints / f"model_{iteration:06d}.pt"
-        for target in (path, self.checkpoints / "latest.pt"):
+        for target in targets:
             with atomic_write(target) as handle:
                 handle.write(buffer.getvalue())
+
+    def save_checkpoint(self, state: dict, iteration: int) -> Path:
+        path = self.checkpoints / f"model_{iteration:06d}.pt"
+        self._write_state(state, path, self.checkpoints / "latest.pt")
         return path
 
     def latest_checkpoint(self) -> Path:
@@ -70,10 +75,7 @@ class RunDir:
     def save_best(self, state: dict, score: dict) -> None:
         """The checkpoint whose frame-0 evaluation on the training clips is the best so far
         (``score``: iteration, success and frames tracked, written beside it)."""
-        buffer = io.BytesIO()
-        torch.save(state, buffer)
-        with atomic_write(self.checkpoints / "best.pt") as handle:
-            handle.write(buffer.getvalue())
+        self._write_state(state, self.checkpoints / "best.pt")
         write_text_atomic(self.checkpoints / "best.json", json.dumps(score, indent=1) + "\n")
 
     def checkpoint_path(self, which: str = "latest") -> Path:

@@ -43,7 +43,7 @@ class MujocoCpuBackend:
                        else [robot.model] * num_envs)
         self.datas = [mujoco.MjData(m) for m in self.models]
         self.threads = max(1, min(threads or os.cpu_count() or 1, num_envs))
-        # The calling thread steps the first chunk itself: a thread that blocks while others
+        # The calling thread steps environments itself: a thread that blocks while others
         # work wakes up to cold caches (on a VM, a descheduled vCPU), and the task maths that
         # follows the physics on it ran 2-3x slower than on a thread kept busy.
         self._pool = ThreadPoolExecutor(self.threads - 1) if self.threads > 1 else None

@@ -26,12 +26,24 @@ GOAL_RATIO = 0.7
 GOAL_TASK_STEPS_PER_S = 4000
 
 
-def copy_states(source: MujocoCpuBackend, target: MujocoCpuBackend) -> None:
+def _copy_states(source: MujocoCpuBackend, target: MujocoCpuBackend) -> None:
     spec = mujoco.mjtState.mjSTATE_INTEGRATION
     state = np.zeros(mujoco.mj_stateSize(source.base_model, spec))
     for model, src, dst in zip(target.models, source.datas, target.datas, strict=True):
         mujoco.mj_getState(model, src, state, spec)
         mujoco.mj_setState(model, dst, state, spec)
+
+
+def bare_physics_seconds(source: MujocoCpuBackend, physics: MujocoCpuBackend,
+                         steps: int) -> float:
+    """Seconds for ``steps`` bare physics steps of ``physics`` started from ``source``'s
+    robots as they stand (pose, velocity, PD targets, warm start): the baseline round of
+    every benchmark here, on the same physical situations as the side it is compared to."""
+    _copy_states(source, physics)
+    tick = time.perf_counter()
+    for _ in range(steps):
+        physics.bare_physics_step()
+    return time.perf_counter() - tick
 
 
 def _op_cost_us(before: Callable[[], object], samples: int = 40) -> float:
@@ -76,11 +88,7 @@ def bench_sim(robot_name: str = DEFAULT_ROBOT, num_envs: int = 64, seconds: floa
     task_times, physics_times = [], []
     deadline = time.perf_counter() + seconds
     while time.perf_counter() < deadline or len(task_times) < 3:
-        copy_states(backend, physics)
-        tick = time.perf_counter()
-        for _ in range(steps_per_round):
-            physics.bare_physics_step()
-        physics_times.append(time.perf_counter() - tick)
+        physics_times.append(bare_physics_seconds(backend, physics, steps_per_round))
         tick = time.perf_counter()
         for _ in range(steps_per_round):
             env.step(actions)
