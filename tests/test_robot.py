@@ -40,6 +40,24 @@ def test_scene_file_is_what_the_simulator_loads(g1_23):
     np.testing.assert_array_equal(model.actuator_gainprm[:, 0], g1_23.kp)
 
 
+def test_pd_targets_beyond_a_joint_limit_give_the_full_torque(g1_23):
+    """The motor drivers take any q target: a joint near its limit still gets kp·(u − q)
+    towards it, up to the effort limit (a target clamped to the range gave the stance ankle
+    roll 8 of its 50 N·m and one-leg balance failed)."""
+    model = g1_23.model
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("default").id)
+    a = g1_23.joint_names.index("left_ankle_roll_joint")
+    low, high = g1_23.joint_limits[a]
+    data.qpos[g1_23.qpos_adr[a]] = high - 0.03
+    data.ctrl[:] = data.qpos[g1_23.qpos_adr]
+    data.ctrl[a] = high + 0.5
+    mujoco.mj_forward(model, data)
+    expected = min(g1_23.kp[a] * 0.53, g1_23.effort_limit[a])
+    assert data.actuator_force[a] == pytest.approx(expected, rel=1e-3)
+    assert expected > 10 * g1_23.kp[a] * 0.03
+
+
 def test_default_pose_stands_on_the_floor_under_pd(g1_23):
     """Physics: from the keyframe, PD on the default pose keeps both feet on the floor."""
     model = g1_23.model

@@ -231,3 +231,27 @@ def test_eval_of_a_run_without_a_best_checkpoint_is_one_line(teacher_run, librar
                      tmp_path / "ev", "--checkpoint", "best")
     assert result.returncode == 2 and "no best checkpoint" in result.stderr
     assert not (tmp_path / "ev").exists()
+
+
+def test_set_overrides_reach_the_run_config_and_the_policy(library, tmp_path):
+    result = run_ams("train", "--motions", library, "--out", tmp_path / "run", "--num-envs",
+                     "4", "--max-iterations", "1", "--no-compile", "--set",
+                     "ppo.init_std=0.3", "--set", "task.rewards.body_pos.weight=2")
+    assert result.returncode == 0, result.stderr
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())["train"]
+    assert saved["ppo"]["init_std"] == 0.3
+    weights = {r["name"]: r["weight"] for r in saved["task"]["rewards"]}
+    assert weights["body_pos"] == 2.0 and weights["body_ori"] == 1.0
+    first = json.loads((tmp_path / "run" / "metrics.jsonl").open().readline())
+    assert first["Policy/action_std"] == pytest.approx(0.3, rel=0.05)
+
+
+def test_eval_takes_a_checkpoint_by_iteration(teacher_run, library, tmp_path):
+    result = run_ams("eval", "--policy", teacher_run, "--motions", library, "--out",
+                     tmp_path / "ev", "--checkpoint", "1")
+    assert result.returncode == 0, result.stderr
+    assert json.loads((tmp_path / "ev" / "metrics.json").read_text())["iteration"] == 1
+    result = run_ams("eval", "--policy", teacher_run, "--motions", library, "--out",
+                     tmp_path / "ev2", "--checkpoint", "7")
+    assert result.returncode == 2 and "saved: 1, 2" in result.stderr
+    assert not (tmp_path / "ev2").exists()

@@ -27,8 +27,8 @@ def eval_command(
     save_rollouts: Annotated[bool, typer.Option(help="Write each rollout's frames.")] = False,
     seed: SeedOpt = None,
     checkpoint: Annotated[str, typer.Option(
-        help="latest (the run's last state) or best (its best frame-0 evaluation on the "
-             "training clips, kept by ams train)")] = "latest",
+        help="latest (the run's last state), best (its best frame-0 evaluation on the "
+             "training clips, kept by ams train) or an iteration number (550)")] = "latest",
 ) -> None:
     """Evaluate a policy with the paper's metrics per split (MoCap, Synthetic, All, OOD)."""
     import torch

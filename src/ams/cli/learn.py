@@ -78,6 +78,10 @@ def train(
     action_offset: Annotated[str | None, typer.Option(
         help="What a zero action commands: default (pose), reference (joints) or "
              "feedforward (joints + inverse-dynamics offset); default: the budget's.")] = None,
+    settings: Annotated[list[str] | None, typer.Option(
+        "--set", help="KEY=VALUE on top of the preset and budget, repeatable: a dotted path "
+                      "of config.json (ppo.init_std=0.3, task.rewards.body_pos.weight=2).")]
+    = None,
     resume: Annotated[Path | None, typer.Option("--resume", help="Continue this run.")] = None,
 ) -> None:
     """Train a PPO teacher with adaptive sampling and adaptive reward shaping."""
@@ -89,7 +93,8 @@ def train(
         return session.new_teacher(preset, motions, out, budget, num_envs=num_envs,
                                    max_iterations=max_iterations, time_limit_min=time_limit,
                                    seed=seed, compile=compile_task, save_interval=save_interval,
-                                   symmetry=symmetry, action_offset=action_offset)
+                                   symmetry=symmetry, action_offset=action_offset,
+                                   settings=settings)
 
     _start_or_resume(resume, new, max_iterations, time_limit, "teacher")
 

@@ -27,7 +27,8 @@ PER_MOTION_FIELDS = ("name", "source", "split", "success", "frames", "g_mpjpe_mm
 def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | None = None,
                     randomize: bool = False, save_rollouts: bool = False, seed: int = 0,
                     checkpoint: str = "latest") -> dict:
-    """``checkpoint``: the run's ``latest`` state or its ``best`` frame-0 evaluation."""
+    """``checkpoint``: the run's ``latest`` state, its ``best`` frame-0 evaluation or an
+    iteration number."""
     rundir = RunDir(policy_run)
     meta = rundir.read_config()
     rundir.checkpoint_path(checkpoint)  # a missing one is an error before anything is written

@@ -118,10 +118,11 @@ BUDGETS: dict[str, Budget] = {
 
 def train_config(preset: str = "ams", budget: str = "laptop", compile: bool | None = None,
                  symmetry: str | None = None, action_offset: str | None = None,
-                 **overrides) -> TrainConfig:
+                 settings: list[str] | None = None, **overrides) -> TrainConfig:
     """The resolved configuration of a preset under a budget, with overrides on top;
     ``compile`` (torch.compile of the task maths), ``symmetry`` (PpoConfig.symmetry) and
-    ``action_offset`` (CommandConfig.action_offset) default to the budget's choice."""
+    ``action_offset`` (CommandConfig.action_offset) default to the budget's choice;
+    ``settings`` (``KEY=VALUE``, see apply_overrides) go last."""
     if preset not in TRAIN_PRESETS:
         raise AmsError(f"unknown preset {preset!r}; choose one of {', '.join(TRAIN_PRESETS)}")
     if budget not in BUDGETS:
@@ -141,7 +142,8 @@ def train_config(preset: str = "ams", budget: str = "laptop", compile: bool | No
         num_envs=spec.num_envs, max_iterations=spec.max_iterations,
         termination_curriculum=copy.deepcopy(spec.termination_curriculum),
     )
-    return dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
+    cfg = dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
+    return apply_overrides(cfg, settings) if settings else cfg
 
 
 def config_from_run(meta: dict, where: object, key: str = "train") -> TrainConfig:
@@ -182,3 +184,62 @@ def from_dict(kind: type, data: object) -> object:
         item = args[0] if args else object
         return tuple(from_dict(item, v) for v in data)
     return data
+
+
+def apply_overrides(cfg: TrainConfig, assignments: list[str]) -> TrainConfig:
+    """``KEY=VALUE`` settings on top of a resolved config (``ams train --set``).
+
+    KEY is a dotted path into the config as ``config.json`` writes it (``ppo.init_std``,
+    ``task.command.action_scale``); a list of named items is indexed by name
+    (``task.rewards.body_pos.weight``). VALUE is read as JSON (numbers, true/false, null,
+    lists), otherwise as a plain string; it is never evaluated. The result goes through the
+    same checks as a saved config, so a wrong key, type or choice is one clear error.
+    """
+    import json
+
+    data = json.loads(json.dumps(to_dict(cfg)))  # the config.json form: lists, not tuples
+    for assignment in assignments:
+        key, sep, text = assignment.partition("=")
+        if not sep or not key:
+            raise AmsError(f"--set {assignment!r}: expected KEY=VALUE, e.g. ppo.init_std=0.3")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        node: object = data
+        parts = key.split(".")
+        for depth, part in enumerate(parts):
+            where = ".".join(parts[:depth]) or "the config"
+            if isinstance(node, list):
+                named = [item for item in node if isinstance(item, dict)
+                         and item.get("name") == part]
+                if not named:
+                    names = ", ".join(str(i.get("name")) for i in node if isinstance(i, dict))
+                    raise AmsError(f"--set {key}: {where} has no item named {part!r} "
+                                   f"(items: {names})")
+                parent, slot, node = node, node.index(named[0]), named[0]
+            elif isinstance(node, dict):
+                if part not in node:
+                    raise AmsError(f"--set {key}: {where} has no key {part!r} "
+                                   f"(keys: {', '.join(node)})")
+                parent, slot, node = node, part, node[part]
+            elif node is None:
+                raise AmsError(f"--set {key}: {where} is off (null) in this preset")
+            else:
+                raise AmsError(f"--set {key}: {where} is {node!r}, not a section")
+        if isinstance(node, dict | list) and not isinstance(value, dict | list):
+            raise AmsError(f"--set {key}: is a section; set one of its keys")
+        if isinstance(node, bool) != isinstance(value, bool) and node is not None:
+            raise AmsError(f"--set {key}: expected {type(node).__name__}, got {text!r}")
+        if isinstance(node, float) and isinstance(value, int):
+            value = float(value)
+        if node is not None and value is not None and type(value) is not type(node) and not (
+                isinstance(node, list) and isinstance(value, list)):
+            raise AmsError(f"--set {key}: expected {type(node).__name__}, got {text!r}")
+        parent[slot] = value  # type: ignore[index]
+    try:
+        result = from_dict(TrainConfig, data)
+    except (TypeError, ValueError) as exc:
+        raise AmsError(f"--set: {exc}") from None
+    assert isinstance(result, TrainConfig)
+    return result

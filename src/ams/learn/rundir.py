@@ -79,9 +79,19 @@ class RunDir:
         write_text_atomic(self.checkpoints / "best.json", json.dumps(score, indent=1) + "\n")
 
     def checkpoint_path(self, which: str = "latest") -> Path:
-        """``latest`` (the run's last state) or ``best`` (its best frame-0 evaluation)."""
+        """``latest`` (the run's last state), ``best`` (its best frame-0 evaluation) or an
+        iteration number whose periodic checkpoint exists (``550`` → model_000550.pt)."""
+        if which.isdigit():
+            path = self.checkpoints / f"model_{int(which):06d}.pt"
+            if not path.exists():
+                saved = sorted(int(re.sub(r"\D", "", p.stem)) for p in
+                               self.checkpoints.glob("model_*.pt"))
+                raise AmsError(f"{path}: no checkpoint of iteration {int(which)} "
+                               f"(saved: {', '.join(map(str, saved)) or 'none'})")
+            return path
         if which not in CHECKPOINTS:
-            raise AmsError(f"--checkpoint must be one of {', '.join(CHECKPOINTS)}, got {which!r}")
+            raise AmsError(f"--checkpoint must be one of {', '.join(CHECKPOINTS)} or an "
+                           f"iteration number, got {which!r}")
         if which == "latest":
             return self.latest_checkpoint()
         best = self.checkpoints / "best.pt"

@@ -131,7 +131,11 @@ def build_scene_spec(xml: Path) -> mujoco.MjSpec:
         actuator.set_to_position(kp=motor.kp, kv=motor.kd)
         actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         actuator.forcerange = [-motor.effort_limit, motor.effort_limit]
-        actuator.inheritrange = 1.0
+        # PD targets are not clamped to the joint's range: the G1's motor drivers take any q
+        # target, and a clamp caps the torque towards a nearby limit at kp·(limit − q) —
+        # 8 N·m of the ankle roll's 50 when the reference stands 0.03 rad from its limit,
+        # too little to hold one-leg balance. The joint limits themselves still hold.
+        actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
     return spec
 
 
