@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from ams.motion.clip import clip_from_joints
-from ams.task.config import task_preset
+from ams.task.config import COM_ALIGNMENT, task_preset
 from ams.task.env import TrackingEnv
 from ams.task.motions import standing_reference
 
@@ -52,14 +52,19 @@ def _perturbed_env(env, joint_delta=0.0, root_delta=(0, 0, 0), yaw=0.0, pitch=0.
 
 
 def test_every_tracking_term_peaks_at_the_reference_and_falls_with_error(g1_23, stand):
-    env = TrackingEnv(_preset(), g1_23, [_synthetic(stand)], num_envs=1)
+    cfg = _preset()
+    cfg.rewards = (*cfg.rewards, COM_ALIGNMENT)
+    env = TrackingEnv(cfg, g1_23, [_synthetic(stand)], num_envs=1)
     terminated = torch.zeros(1, dtype=torch.bool)
     env.reward(_perturbed_env(env), terminated)
     exact = {k: float(v) / (env.step_dt * t.weight) for t in env.terms
              for k, v in env.info.terms.items() if k == t.name}
     for name in ("anchor_pos", "anchor_ori", "body_pos", "body_ori", "body_lin_vel",
-                 "body_ang_vel", "joint_pos", "com_support"):
+                 "body_ang_vel", "joint_pos", "com_support", "com_alignment"):
         assert exact[name] == pytest.approx(1.0, abs=1e-4), name
+    env.reward(_perturbed_env(env, root_delta=(0.1, 0.1, 0.0)), terminated)
+    shifted = float(env.info.terms["com_alignment"]) / env.step_dt  # relative to the feet
+    assert shifted == pytest.approx(1.0, abs=1e-4)
     disturbances = {
         "anchor_pos": dict(root_delta=(0.1, 0.0, 0.05)),
         "anchor_ori": dict(yaw=0.4),
@@ -69,6 +74,7 @@ def test_every_tracking_term_peaks_at_the_reference_and_falls_with_error(g1_23, 
         "body_ang_vel": dict(qvel_delta=0.5),
         "joint_pos": dict(joint_delta=0.3),
         "com_support": dict(pitch=0.3),  # feet swing out from under the CoM
+        "com_alignment": dict(pitch=0.05),
     }
     for name, change in disturbances.items():
         values = []

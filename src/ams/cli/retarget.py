@@ -30,9 +30,15 @@ def retarget(
     workers: Annotated[int, typer.Option(help="Parallel worker processes.")] = 1,
     split: Annotated[str, typer.Option(help="train, test or ood")] = "train",
     skeleton: Annotated[Path | None, typer.Option(
-        help="JSON joint-name map for a skeleton other than CMU, LAFAN1 or SMPL-H.")] = None,
-    unit: Annotated[float | None, typer.Option(
-        help="Metres per BVH unit (detected from the leg length if absent).")] = None,
+        "--skeleton-map", "--skeleton",
+        help="JSON {\"joints\": {keypoint: joint name}}: for BVH it overrides or completes "
+             "the automatic mapping; joint arrays need every keypoint.")] = None,
+    unit: Annotated[str | None, typer.Option(
+        help="BVH unit: m, cm, mm, inch, cmu or metres per unit (default: detected from "
+             "the leg length).")] = None,
+    up: Annotated[str | None, typer.Option(
+        help="BVH up axis: y, z, -y, -z, x or -x (default: detected from the legs).")]
+    = None,
     source_fps: Annotated[float | None, typer.Option(
         help="Frame rate of joint arrays without a .json sidecar.")] = None,
     body_model: Annotated[Path | None, typer.Option(
@@ -46,13 +52,20 @@ def retarget(
     from tqdm import tqdm
 
     from ams.motion.library import SPLITS
+    from ams.retarget.bvh import UP_ROTATIONS, parse_unit
     from ams.retarget.run import Job, run_jobs
     from ams.retarget.sources import list_sources, require_body_model
 
     positive("--fps", fps)
-    for name, value in (("--unit", unit), ("--source-fps", source_fps)):
-        if value is not None:
-            positive(name, value)
+    if source_fps is not None:
+        positive("--source-fps", source_fps)
+    scale = parse_unit(unit) if unit is not None else None
+    if up is not None and up not in UP_ROTATIONS:
+        raise AmsError(f"--up must be one of {', '.join(UP_ROTATIONS)}, got {up!r}")
+    if skeleton is not None:
+        from ams.retarget.skeletons import load_map
+
+        load_map(skeleton, partial=fmt == "bvh")  # a bad map fails before any work
     if workers < 1:
         raise AmsError(f"--workers must be ≥ 1, got {workers}")
     if split not in SPLITS:
@@ -62,8 +75,8 @@ def retarget(
     if fmt == "amass":
         require_body_model(body_model)
     paths = list_sources(sources, fmt)
-    jobs = [Job(p.resolve(), fmt, robot, fps, out.resolve(), skeleton, unit, source_fps,
-                body_model) for p in paths]
+    jobs = [Job(p.resolve(), fmt, robot, fps, out.resolve(), skeleton, scale, source_fps,
+                body_model, up) for p in paths]
     with tqdm(total=len(jobs), desc="retarget", unit="clip", file=sys.stderr,
               disable=not sys.stderr.isatty()) as bar:
         def done(row: dict, messages: list[str]) -> None:
@@ -72,11 +85,13 @@ def retarget(
             bar.update(1)
 
         rows = run_jobs(jobs, out, workers, split, done)
-    table = Table("clip", "frames", "kept", "status", "reason", title=str(out))
+    table = Table("clip", "frames", "kept", "status", "reason", "read as", title=str(out))
     for job in jobs:
         row = rows[str(job.path)]
+        conv = row.get("conventions")
+        read_as = (f"{conv['skeleton']}, {conv['unit']}, up {conv['up']}" if conv else "")
         table.add_row(row["name"], str(row["frames_in"]), str(row["frames_kept"]),
-                      row["status"], row["reason"])
+                      row["status"], row["reason"], read_as)
     console.print(table)
     errors = [rows[str(j.path)] for j in jobs if rows[str(j.path)]["status"] == "error"]
     if errors and len(errors) == len(jobs):

@@ -191,7 +191,9 @@ def apply_overrides(cfg: TrainConfig, assignments: list[str]) -> TrainConfig:
 
     KEY is a dotted path into the config as ``config.json`` writes it (``ppo.init_std``,
     ``task.command.action_scale``); a list of named items is indexed by name
-    (``task.rewards.body_pos.weight``). VALUE is read as JSON (numbers, true/false, null,
+    (``task.rewards.body_pos.weight``), and an absent name set to a JSON object adds that
+    item (``task.rewards.com_alignment={"weight": 1, "sigma": 0.001, "prior": true}``).
+    VALUE is read as JSON (numbers, true/false, null,
     lists), otherwise as a plain string; it is never evaluated. The result goes through the
     same checks as a saved config, so a wrong key, type or choice is one clear error.
     """
@@ -213,6 +215,9 @@ def apply_overrides(cfg: TrainConfig, assignments: list[str]) -> TrainConfig:
             if isinstance(node, list):
                 named = [item for item in node if isinstance(item, dict)
                          and item.get("name") == part]
+                if not named and depth == len(parts) - 1 and isinstance(value, dict):
+                    node.append({"name": part})  # an absent named item set whole: added
+                    named = node[-1:]
                 if not named:
                     names = ", ".join(str(i.get("name")) for i in node if isinstance(i, dict))
                     raise AmsError(f"--set {key}: {where} has no item named {part!r} "
@@ -227,8 +232,10 @@ def apply_overrides(cfg: TrainConfig, assignments: list[str]) -> TrainConfig:
                 raise AmsError(f"--set {key}: {where} is off (null) in this preset")
             else:
                 raise AmsError(f"--set {key}: {where} is {node!r}, not a section")
-        if isinstance(node, dict | list) and not isinstance(value, dict | list):
-            raise AmsError(f"--set {key}: is a section; set one of its keys")
+        if isinstance(node, dict) and isinstance(value, dict):
+            value = {**node, **value}
+        if isinstance(node, dict | list) and not isinstance(value, dict | list | None):
+            raise AmsError(f"--set {key}: is a section; set one of its keys (or null: off)")
         if isinstance(node, bool) != isinstance(value, bool) and node is not None:
             raise AmsError(f"--set {key}: expected {type(node).__name__}, got {text!r}")
         if isinstance(node, float) and isinstance(value, int):
@@ -236,6 +243,8 @@ def apply_overrides(cfg: TrainConfig, assignments: list[str]) -> TrainConfig:
         if node is not None and value is not None and type(value) is not type(node) and not (
                 isinstance(node, list) and isinstance(value, list)):
             raise AmsError(f"--set {key}: expected {type(node).__name__}, got {text!r}")
+        if value is None and not _optional(parts):
+            raise AmsError(f"--set {key}: cannot be null (only optional sections can be off)")
         parent[slot] = value  # type: ignore[index]
     try:
         result = from_dict(TrainConfig, data)
@@ -243,3 +252,22 @@ def apply_overrides(cfg: TrainConfig, assignments: list[str]) -> TrainConfig:
         raise AmsError(f"--set: {exc}") from None
     assert isinstance(result, TrainConfig)
     return result
+
+
+def _optional(parts: list[str]) -> bool:
+    """Whether the TrainConfig field at ``parts`` (a --set key) may be None."""
+    import types
+    import typing
+
+    kind: object = TrainConfig
+    for part in parts:
+        origin = typing.get_origin(kind)
+        if origin in (typing.Union, types.UnionType):
+            kind = next(a for a in typing.get_args(kind) if a is not type(None))
+            origin = typing.get_origin(kind)
+        if origin is tuple:  # a named item of a tuple of dataclasses
+            kind = typing.get_args(kind)[0]
+            continue
+        kind = typing.get_type_hints(kind)[part]  # type: ignore[arg-type]
+    return typing.get_origin(kind) in (typing.Union, types.UnionType) and type(None) in \
+        typing.get_args(kind)

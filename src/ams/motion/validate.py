@@ -7,6 +7,7 @@ import numpy as np
 from ams.errors import AmsError
 from ams.motion.clip import SOURCES, SUPPORT_FEET, Clip
 from ams.robot import VARIANTS, load_robot
+from ams.robot.floor import floor_problems
 from ams.robot.kinematics import forward_kinematics
 
 FK_TOLERANCE_M = 1e-3
@@ -82,7 +83,8 @@ def check_clip(clip: Clip) -> list[str]:
         t, b = np.unravel_index(np.argmax(error), error.shape)
         problems.append(f"body positions disagree with FK by {error.max() * 1000:.1f} mm "
                         f"({robot.body_names[b]}, frame {t})")
-    return problems
+        return problems
+    return floor_problems(robot, clip.body_pos_w, clip.body_quat_w, clip.contacts)
 
 
 def require_valid(clip: Clip, origin: str) -> None:

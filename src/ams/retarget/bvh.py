@@ -23,8 +23,17 @@ _ROTATION = {"Xrotation": "X", "Yrotation": "Y", "Zrotation": "Z"}
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.056444}
 _PLAUSIBLE_LEG_M = 0.85
 
-# BVH is Y-up; ours (MuJoCo's) is Z-up: rotate +90° about x, so (x, y, z) → (x, −z, y).
-Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+# Rotations taking a file's up axis to ours (MuJoCo's +Z), right-handed. BVH is usually
+# Y-up: +90° about x, so (x, y, z) → (x, −z, y); some exporters write Z-up.
+UP_ROTATIONS: dict[str, np.ndarray] = {
+    "y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
+    "z": np.eye(3),
+    "-y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),
+    "-z": np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]),
+    "x": np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),
+    "-x": np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]),
+}
+Y_UP_TO_Z_UP = UP_ROTATIONS["y"]
 
 
 @dataclass
@@ -163,14 +172,59 @@ def _parse_motion(origin: str, text: str, width: int) -> tuple[np.ndarray, float
 
 
 def detect_unit(bvh: Bvh, leg: tuple[str, ...]) -> float:
-    """Metres per file unit, from the rest length of ``leg`` (a chain of joint names)."""
+    """Metres per file unit, from the rest length of ``leg`` (hip, knee, ankle joint names):
+    the unit that makes it closest to a human leg's 0.85 m."""
+    rest = rest_positions(bvh, 1.0, np.eye(3))
     index = [bvh.joint_names.index(n) for n in leg]
-    length = sum(np.linalg.norm(bvh.offsets[j]) for j in index[1:])
+    length = sum(np.linalg.norm(rest[b] - rest[a]) for a, b in zip(index, index[1:], strict=False))
     return min(UNITS.values(), key=lambda s: abs(np.log(length * s / _PLAUSIBLE_LEG_M)))
 
 
-def joint_positions(bvh: Bvh, unit: float) -> np.ndarray:
-    """World positions (T, J, 3) in metres, Z-up, from the channels by forward kinematics."""
+def unit_name(scale: float) -> str:
+    """``cm (0.01 m)`` for a known unit, else the number."""
+    names = [k for k, v in UNITS.items() if abs(v - scale) < 1e-12]
+    return f"{names[0]} ({scale:g} m)" if names else f"{scale:g} m"
+
+
+def parse_unit(text: str) -> float:
+    """--unit: a unit name (m, cm, mm, inch, cmu) or metres per file unit."""
+    if text in UNITS:
+        return UNITS[text]
+    try:
+        value = float(text)
+    except ValueError:
+        raise ClipError(f"--unit must be one of {', '.join(UNITS)} or metres per file "
+                        f"unit, got {text!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise ClipError(f"--unit must be positive, got {text!r}")
+    return value
+
+
+def detect_up(bvh: Bvh, legs: list[tuple[str, str]] | None = None) -> str:
+    """The file's up axis from its rest pose: opposite to the legs (hip → ankle) when
+    they are known, else the longest axis along which the two lowest leaves (the feet) sit
+    at one height."""
+    rest = rest_positions(bvh, 1.0, np.eye(3))
+    if legs:
+        down = np.mean([rest[bvh.joint_names.index(a)] - rest[bvh.joint_names.index(h)]
+                        for h, a in legs], axis=0)
+        axis = int(np.argmax(np.abs(down)))
+        return ("-" if down[axis] > 0 else "") + "xyz"[axis]
+    leaves = [j for j in range(len(bvh.joint_names)) if j not in set(bvh.parents)]
+    best, best_extent = "y", -1.0
+    for name, rotation in UP_ROTATIONS.items():
+        z = (rest @ rotation.T)[leaves, 2]
+        extent = float(z.max() - z.min())
+        low = np.sort(z)[:2]
+        if len(low) == 2 and low[1] - low[0] < 0.05 * extent and extent > best_extent \
+                and z.max() - low[0] > 0.5 * extent:
+            best, best_extent = name, extent
+    return best
+
+
+def joint_positions(bvh: Bvh, unit: float, up: np.ndarray = Y_UP_TO_Z_UP) -> np.ndarray:
+    """World positions (T, J, 3) in metres, Z-up (``up``: the file's axes → ours), from the
+    channels by forward kinematics."""
     frames, count = bvh.frames, len(bvh.joint_names)
     rot = np.empty((frames, count, 3, 3))
     pos = np.empty((frames, count, 3))
@@ -194,13 +248,13 @@ def joint_positions(bvh: Bvh, unit: float) -> np.ndarray:
         else:
             rot[:, j] = rot[:, parent] @ local_r
             pos[:, j] = pos[:, parent] + np.einsum("tij,tj->ti", rot[:, parent], local_t)
-    return (pos * unit) @ Y_UP_TO_Z_UP.T
+    return (pos * unit) @ up.T
 
 
-def rest_positions(bvh: Bvh, unit: float) -> np.ndarray:
+def rest_positions(bvh: Bvh, unit: float, up: np.ndarray = Y_UP_TO_Z_UP) -> np.ndarray:
     """Joint positions (J, 3) in metres of the rest pose (all rotations zero, root at 0)."""
     pos = np.zeros((len(bvh.joint_names), 3))
     for j, parent in enumerate(bvh.parents):
         if parent >= 0:
             pos[j] = pos[parent] + bvh.offsets[j]
-    return (pos * unit) @ Y_UP_TO_Z_UP.T
+    return (pos * unit) @ up.T

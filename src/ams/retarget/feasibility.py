@@ -15,6 +15,7 @@ import numpy as np
 
 from ams.robot import Robot
 from ams.robot.dynamics import dynamic_report
+from ams.robot.floor import FLOOR_TOLERANCE_M
 
 
 @dataclass(frozen=True)
@@ -24,8 +25,8 @@ class Rules:
     limit_margin_rad: float = 0.01
     limit_hold_s: float = 0.5  # saturated at a limit for longer than this
     speed_factor: float = 1.0  # times the actuator velocity limit
-    penetration_m: float = 0.01
-    contact_float_m: float = 0.01  # a foot labelled in contact must be this close
+    penetration_m: float = FLOOR_TOLERANCE_M
+    contact_float_m: float = FLOOR_TOLERANCE_M  # a foot labelled in contact this close
     airborne_m: float = 0.05
     airborne_s: float = 0.6  # longer than a jump's flight
     root_low_ratio: float = 0.45  # of the default pelvis height

@@ -40,12 +40,13 @@ class Job:
     unit: float | None = None
     source_fps: float | None = None
     body_model: Path | None = None
+    up: str | None = None
 
 
 def read_source(job: Job) -> HumanMotion:
-    skeleton = load_map(job.skeleton) if job.skeleton else None
-    if job.fmt == "bvh":
-        return read_bvh(job.path, job.unit, skeleton)
+    if job.fmt == "bvh":  # a partial map completes the automatic one
+        partial = load_map(job.skeleton, partial=True) if job.skeleton else None
+        return read_bvh(job.path, job.unit, partial, job.up)
     if job.fmt == "joints":
         return read_joints(job.path, job.source_fps)
     return read_amass(job.path, job.body_model)
@@ -61,7 +62,8 @@ def run_job(job: Job) -> tuple[dict, list[Clip], list[str]]:
         warnings.simplefilter("always")
         try:
             human = read_source(job)
-            skeleton: SkeletonMap | None = load_map(job.skeleton) if job.skeleton else None
+            skeleton: SkeletonMap | None = (load_map(job.skeleton)
+                                            if job.skeleton and job.fmt != "bvh" else None)
             result = retarget_motion(human, load_robot(job.robot), job.fps, skeleton)
         except AmsError as exc:
             return ({"name": job.path.stem, "source": str(job.path), "frames_in": 0,
@@ -69,6 +71,8 @@ def run_job(job: Job) -> tuple[dict, list[Clip], list[str]]:
                      "clips": []},
                     [], [str(w.message) for w in caught])
     summary = result.summary()
+    if human.conventions:
+        summary["conventions"] = human.conventions
     keep = result.report.kept_mask
     if keep.any():
         from ams.retarget.ik import ik_model

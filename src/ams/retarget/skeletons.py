@@ -117,18 +117,28 @@ SMPL_22 = SkeletonMap("smpl", {
 BUILTIN = (CMU_31, LAFAN1_22, SMPLH_52, SMPL_22)
 
 
-def load_map(path: str | Path) -> SkeletonMap:
-    """A skeleton map from a JSON config; it must name a joint for every keypoint."""
+def load_map(path: str | Path, partial: bool = False) -> SkeletonMap:
+    """A skeleton map from a JSON config; it must name a joint for every keypoint unless
+    ``partial`` (BVH: what it names overrides or completes the automatic mapping)."""
     path = Path(path)
     try:
         data = json.loads(path.read_text())
         joints = {str(k): str(v) for k, v in data["joints"].items()}
     except (OSError, ValueError, KeyError, AttributeError) as exc:
         raise AmsError(f"{path}: not a skeleton map ({type(exc).__name__}: {exc})") from None
+    unknown = [k for k in joints if k not in KEYPOINTS]
+    if unknown:
+        raise AmsError(f"{path}: unknown keypoints {', '.join(unknown)} (keypoints: "
+                       f"{', '.join(MAPPED)})")
     absent = [k for k in MAPPED if k not in joints]
-    if absent:
+    if absent and not partial:
         raise AmsError(f"{path}: skeleton map lacks keypoints {', '.join(absent)}")
     return SkeletonMap(str(data.get("name", path.stem)), joints)
+
+
+def builtin_map(names: list[str]) -> SkeletonMap | None:
+    """The built-in map whose joints the file has, if any."""
+    return next((s for s in BUILTIN if not s.missing(names)), None)
 
 
 def detect_map(names: list[str], origin: str) -> SkeletonMap:

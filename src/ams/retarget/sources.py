@@ -17,8 +17,10 @@ from ams.errors import AmsError, ClipError
 from ams.retarget import bvh as bvh_io
 from ams.retarget.skeletons import (
     HOLOSOMA_MOCAP_JOINT_NAMES,
+    MAPPED,
     SMPLH_JOINT_NAMES,
     SkeletonMap,
+    builtin_map,
     detect_map,
 )
 
@@ -40,9 +42,12 @@ class HumanMotion:
     fps: float
     joint_names: list[str]
     positions: np.ndarray  # (T, J, 3)
+    skeleton: SkeletonMap | None = None  # the map the reader chose (BVH), else detected
+    conventions: dict | None = None  # what the reader detected or was told (BVH)
 
     def keypoints(self, skeleton: SkeletonMap | None = None) -> np.ndarray:
-        skeleton = skeleton or detect_map(self.joint_names, self.origin)
+        skeleton = (skeleton or self.skeleton
+                    or detect_map(self.joint_names, self.origin))
         missing = skeleton.missing(self.joint_names)
         if missing:
             raise ClipError(f"{self.origin}: skeleton map {skeleton.name} needs joints "
@@ -50,14 +55,60 @@ class HumanMotion:
         return skeleton.keypoints(self.positions, self.joint_names)
 
 
-def read_bvh(path: Path, unit: float | None = None,
-             skeleton: SkeletonMap | None = None) -> HumanMotion:
+def read_bvh(path: Path, unit: float | None = None, skeleton: SkeletonMap | None = None,
+             up: str | None = None) -> HumanMotion:
+    """A BVH clip in any joint-naming convention, unit and up axis.
+
+    The mapping is a built-in one when the names fit it, else found from the names,
+    hierarchy and rest pose (ams.retarget.automap); a partial ``skeleton`` (from
+    --skeleton-map) completes or overrides it. The up axis comes from the direction of the
+    legs, the unit from their length; ``unit`` and ``up`` override them. What was used is
+    in ``conventions``.
+    """
+    from ams.retarget.automap import Skeleton, auto_map
+
     data = bvh_io.parse_bvh(path)
-    skeleton = skeleton or detect_map(data.joint_names, str(path))
-    leg = tuple(skeleton.joints[k] for k in ("left_hip", "left_knee", "left_ankle"))
+    origin = str(path)
+    if up is not None and up not in bvh_io.UP_ROTATIONS:
+        raise ClipError(f"--up must be one of {', '.join(bvh_io.UP_ROTATIONS)}, got {up!r}")
+    up_given = up is not None
+    complete = skeleton is not None and all(k in skeleton.joints for k in MAPPED)
+    chosen = skeleton if complete else builtin_map(data.joint_names)
+    how = "skeleton map" if complete else "built-in" if chosen else ""
+    if chosen is None:  # the names-only pass needs no geometry: it finds the legs for --up
+        from ams.retarget.automap import map_by_names
+
+        named = {**map_by_names(Skeleton(data.joint_names, data.parents,
+                                         bvh_io.rest_positions(data, 1.0))),
+                 **(skeleton.joints if skeleton else {})}
+    else:
+        named = chosen.joints
+    legs = [(named[f"{s}_hip"], named[f"{s}_ankle"]) for s in ("left", "right")
+            if f"{s}_hip" in named and f"{s}_ankle" in named]
+    up = up or bvh_io.detect_up(data, legs or None)
+    rotation = bvh_io.UP_ROTATIONS[up]
+    if chosen is None:
+        sk = Skeleton(data.joint_names, data.parents, bvh_io.rest_positions(data, 1.0, rotation))
+        chosen, how = auto_map(sk, origin, skeleton.joints if skeleton else None)
+    missing = chosen.missing(data.joint_names)
+    if missing:
+        raise ClipError(f"{origin}: skeleton map {chosen.name} needs joints "
+                        f"{', '.join(missing)} (joints: {', '.join(data.joint_names)})")
+    leg = tuple(chosen.joints[k] for k in ("left_hip", "left_knee", "left_ankle"))
     scale = unit or bvh_io.detect_unit(data, leg)
-    return HumanMotion(path.stem, str(path), data.fps, data.joint_names,
-                       bvh_io.joint_positions(data, scale))
+    positions = bvh_io.joint_positions(data, scale, rotation)
+    ankles = [data.joint_names.index(chosen.joints[f"{s}_ankle"]) for s in ("left", "right")]
+    toes = [data.joint_names.index(chosen.joints[f"{s}_toe"]) for s in ("left", "right")]
+    rest = bvh_io.rest_positions(data, scale, rotation)
+    facing = (rest[toes] - rest[ankles]).mean(0)
+    conventions = {
+        "skeleton": chosen.name, "mapping": how, "joints": dict(chosen.joints),
+        "unit": bvh_io.unit_name(scale) + ("" if unit else ", detected"),
+        "up": up + ("" if up_given else ", detected"),
+        "facing_deg": round(float(np.degrees(np.arctan2(facing[1], facing[0]))), 1),
+    }
+    return HumanMotion(path.stem, origin, data.fps, data.joint_names, positions,
+                       chosen, conventions)
 
 
 def read_joints(path: Path, fps: float | None = None) -> HumanMotion:

@@ -106,6 +106,10 @@ BALANCE_PRIORS: tuple[RewardTerm, ...] = (
     RewardTerm("com_support", 1.0, 0.0025, prior=True),
     RewardTerm("contact_consistency", 0.5, prior=True),
 )
+# The paper's "centre-of-mass alignment" read literally: the CoM where the reference has it
+# over its feet (σ: 3 cm). An option (ams train --set, or this preset row) until a paired
+# run shows it helps; the support-region term above is the default prior.
+COM_ALIGNMENT = RewardTerm("com_alignment", 1.0, 0.001, prior=True)
 # OmniH2O's reward set (DESIGN.md): exp(−e/σ) with squared e, its own weights.
 OMNIH2O_TERMS: tuple[RewardTerm, ...] = (
     RewardTerm("joint_pos", 32.0, 0.5),
@@ -163,6 +167,16 @@ class TaskConfig:
     def __post_init__(self) -> None:
         check_choice("balance_scope", self.balance_scope, BALANCE_SCOPES)
         check_choice("robot", self.robot, tuple(VARIANTS))
+        from ams.task.rewards import PENALTIES, TRACKING  # the terms' one home
+
+        for term in self.rewards:
+            check_choice("reward term", term.name, (*TRACKING, *PENALTIES))
+            if (term.name in TRACKING) != (term.sigma is not None):
+                from ams.errors import AmsError
+
+                raise AmsError(f"reward term {term.name}: "
+                               + ("a tracking term needs a sigma" if term.name in TRACKING
+                                  else "a penalty takes no sigma"))
 
 
 PRESETS: dict[str, TaskConfig] = {

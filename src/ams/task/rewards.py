@@ -15,6 +15,7 @@ Every term is multiplied by its weight and the policy period (as mjlab does).
 | joint_pos / joint_vel | mean_j (q_j − q̂_j)² |
 | body_pos_lower / _upper | body_pos on the legs / on the torso and arms only |
 | com_support | d², d the CoM ground point's distance to the support region (below) |
+| com_alignment | ‖(c − s) − (ĉ − ŝ)‖², c the CoM ground point, s the reference-down soles |
 | contact_consistency | 1 − mean_f |c_f − ĉ_f| (contact from force > 1 N) |
 | action_rate | ‖a_t − a_{t−1}‖² |
 | joint_limit | Σ_j distance outside 90 % of the joint range |
@@ -97,6 +98,20 @@ def com_support(ctx: StepContext, groups: dict) -> torch.Tensor:
     return d.pow(2)[:, None]
 
 
+def com_alignment(ctx: StepContext, groups: dict) -> torch.Tensor:
+    """The CoM where the reference has it relative to the feet it stands on: inside the
+    support region is not enough on a 6 cm wide sole (com_support is flat there), and a CoM
+    that lags the reference's shift onto the stance foot tips the robot once the other foot
+    lifts. Relative to the soles, so drifting on the floor costs nothing here."""
+    down = ctx.ref.contacts.float()  # (N, 2)
+    count = down.sum(-1, keepdim=True).clamp(min=1.0)
+    robot = (ctx.foot_pos[..., :2] * down[..., None]).sum(1) / count  # sole sites, as ref
+    ref = (ctx.ref.foot_pos_w[..., :2] * down[..., None]).sum(1) / count
+    offset = (ctx.state.com_w[:, :2] - robot) - (ctx.ref.com_w[:, :2] - ref)
+    err = offset.pow(2).sum(-1)
+    return torch.where(down.sum(-1) > 0, err, torch.zeros_like(err))[:, None]
+
+
 def contact_consistency(ctx: StepContext, extra: dict) -> torch.Tensor:
     return 1.0 - (ctx.foot_contact.float() - ctx.ref.contacts.float()).abs().mean(-1)
 
@@ -129,7 +144,7 @@ TRACKING: dict[str, ErrorFn] = {
     "anchor_pos": anchor_pos, "anchor_ori": anchor_ori, "body_pos": body_pos,
     "body_pos_lower": body_pos_lower, "body_pos_upper": body_pos_upper, "body_ori": body_ori,
     "body_lin_vel": body_lin_vel, "body_ang_vel": body_ang_vel, "joint_pos": joint_pos,
-    "joint_vel": joint_vel, "com_support": com_support,
+    "joint_vel": joint_vel, "com_support": com_support, "com_alignment": com_alignment,
 }
 PENALTIES: dict[str, PenaltyFn] = {
     "contact_consistency": contact_consistency, "action_rate": action_rate,
