@@ -7,14 +7,15 @@ import sys
 
 import typer
 
-from ams.cli import bench, evaluate, learn, motion, retarget, robot, synth
+from ams.cli import bench, deploy, evaluate, learn, motion, retarget, robot, synth
 from ams.cli.common import app
 from ams.errors import AmsError
 
 # The stages in the order of the data flow (as `ams --help` lists them); `ams motion`,
 # `ams robot` and `ams bench` are groups whose modules register their own commands.
 for command in (robot.fetch, learn.train, learn.distill, evaluate.eval_command,
-                evaluate.table, evaluate.ablate, evaluate.demo, synth.synth, retarget.retarget):
+                evaluate.table, evaluate.ablate, evaluate.demo, synth.synth, retarget.retarget,
+                deploy.export, deploy.play):
     app.command(name="eval" if command is evaluate.eval_command else None)(command)
 GROUPS = (bench, motion)  # their commands register themselves when imported
 

@@ -143,7 +143,11 @@ def train_config(preset: str = "ams", budget: str = "laptop", compile: bool | No
         termination_curriculum=copy.deepcopy(spec.termination_curriculum),
     )
     cfg = dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
-    return apply_overrides(cfg, settings) if settings else cfg
+    cfg = apply_overrides(cfg, settings) if settings else cfg
+    from ams.task.rewards import check_terms
+
+    check_terms(cfg.task.rewards)
+    return cfg
 
 
 def config_from_run(meta: dict, where: object, key: str = "train") -> TrainConfig:

@@ -73,6 +73,14 @@ def run_job(job: Job) -> tuple[dict, list[Clip], list[str]]:
     summary = result.summary()
     if human.conventions:
         summary["conventions"] = human.conventions
+    # What `ams motion check` would reject never reaches the library.
+    from ams.motion.validate import check_clip
+
+    invalid = {c.name: problems for c in result.clips if (problems := check_clip(c))}
+    if invalid:
+        summary["invalid"] = invalid
+        summary["clips"] = [n for n in summary["clips"] if n not in invalid]
+        result.clips = [c for c in result.clips if c.name not in invalid]
     keep = result.report.kept_mask
     if keep.any():
         from ams.retarget.ik import ik_model

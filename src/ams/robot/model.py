@@ -21,6 +21,7 @@ from ams.errors import AmsError
 from ams.robot import g1
 
 TIMESTEP = 0.005
+DECIMATION = 4  # physics steps per policy step: the 50 Hz control period
 _FOOT_GEOM = re.compile(r"^(left|right)_foot\d+_collision$")
 
 

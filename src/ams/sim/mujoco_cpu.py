@@ -18,9 +18,9 @@ import numpy as np
 import torch
 
 from ams.robot import Robot
+from ams.robot.model import DECIMATION
 from ams.sim.backend import ModelParams, SimState
 
-DECIMATION = 4
 # Sensors whose evaluation makes MuJoCo compute cfrc_ext (mj_rnePostConstraint).
 CFRC_SENSORS = [int(t) for t in (
     mujoco.mjtSensor.mjSENS_ACCELEROMETER, mujoco.mjtSensor.mjSENS_FORCE,

@@ -11,7 +11,7 @@ import copy
 from dataclasses import dataclass, field, replace
 
 from ams.robot.g1 import DEFAULT_ROBOT, SOFT_LIMIT_FACTOR, VARIANTS
-from ams.sim.mujoco_cpu import DECIMATION
+from ams.robot.model import DECIMATION
 
 BALANCE_SCOPES = ("none", "synthetic", "all")
 ACTION_OFFSETS = ("default", "reference", "feedforward")
@@ -167,16 +167,6 @@ class TaskConfig:
     def __post_init__(self) -> None:
         check_choice("balance_scope", self.balance_scope, BALANCE_SCOPES)
         check_choice("robot", self.robot, tuple(VARIANTS))
-        from ams.task.rewards import PENALTIES, TRACKING  # the terms' one home
-
-        for term in self.rewards:
-            check_choice("reward term", term.name, (*TRACKING, *PENALTIES))
-            if (term.name in TRACKING) != (term.sigma is not None):
-                from ams.errors import AmsError
-
-                raise AmsError(f"reward term {term.name}: "
-                               + ("a tracking term needs a sigma" if term.name in TRACKING
-                                  else "a penalty takes no sigma"))
 
 
 PRESETS: dict[str, TaskConfig] = {

@@ -27,7 +27,7 @@ from ams.task.config import TaskConfig
 from ams.task.context import StepContext
 from ams.task.motions import MotionBank
 from ams.task.randomization import NUM_OBSERVED, Randomizer
-from ams.task.rewards import TERM_GROUPS
+from ams.task.rewards import TERM_GROUPS, check_terms
 from ams.torch_compile import compiled
 
 
@@ -75,6 +75,7 @@ class TrackingEnv:
 
     def __init__(self, cfg: TaskConfig, robot: Robot, clips: list[Clip], num_envs: int,
                  seed: int = 0, backend: SimBackend | None = None):
+        check_terms(cfg.rewards)
         self.cfg, self.robot, self.num_envs = cfg, robot, num_envs
         self.generator = torch.Generator().manual_seed(seed)
         self.backend = backend or MujocoCpuBackend(

@@ -156,3 +156,16 @@ TERM_GROUPS: dict[str, str] = {
     "body_pos": "body", "body_ori": "body", "body_lin_vel": "body", "body_ang_vel": "body",
     "body_pos_lower": "lower", "body_pos_upper": "upper",
 }
+
+
+def check_terms(terms) -> None:
+    """Every configured term exists, tracking terms with a sigma and penalties without."""
+    from ams.errors import AmsError
+    from ams.task.config import check_choice
+
+    for term in terms:
+        check_choice("reward term", term.name, (*TRACKING, *PENALTIES))
+        if (term.name in TRACKING) != (term.sigma is not None):
+            raise AmsError(f"reward term {term.name}: " + (
+                "a tracking term needs a sigma" if term.name in TRACKING
+                else "a penalty takes no sigma"))

@@ -1,0 +1,145 @@
+"""Sim2sim from the ONNX file alone: MuJoCo, onnxruntime and numpy, no torch, no task code.
+
+The observation is rebuilt from the file's metadata and MuJoCo's state the way a robot
+would build it: joint encoders, the pelvis IMU (angular velocity, gravity direction), the
+last action, and the reference clip relative to the robot. PD targets go to MuJoCo's
+position actuators at the control period; the physics runs at the MJCF's timestep.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from ams.deploy.layout import PROPRIOCEPTION, layout_size
+from ams.deploy.policy_file import PolicyFile, check_robot
+from ams.errors import AmsError
+from ams.evaluate.metrics import Rollout
+from ams.motion.clip import Clip
+from ams.motion.quat import wxyz_to_xyzw
+from ams.robot import Robot
+
+CONTACT_THRESHOLD_N = 1.0  # as the task's observations.contact_threshold_n
+
+
+def _mat(quat_wxyz: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat(wxyz_to_xyzw(quat_wxyz)).as_matrix()
+
+
+class Player:
+    """One robot in MuJoCo driven by an exported student policy along one clip."""
+
+    def __init__(self, policy: PolicyFile, robot: Robot):
+        if policy.kind != "student":
+            raise AmsError(f"{policy.path}: a {policy.kind} policy needs privileged state; "
+                           "ams play runs exported students")
+        if policy.action_offset not in ("reference", "default"):
+            raise AmsError(f"{policy.path}: action offset {policy.action_offset!r} is not "
+                           "supported by ams play")
+        check_robot(policy, robot.name, robot.joint_names, robot.body_names)
+        self.policy, self.robot = policy, robot
+        self.model = mujoco.MjModel.from_xml_path(str(robot.mjcf_path))  # the MJCF alone
+        self.model.actuator_gainprm[:, 0] = policy.kp
+        self.model.actuator_biasprm[:, 1] = -policy.kp
+        self.model.actuator_biasprm[:, 2] = -policy.kd
+        self.data = mujoco.MjData(self.model)
+        self.decimation = round(policy.control_period_s / self.model.opt.timestep)
+        if abs(self.decimation * self.model.opt.timestep - policy.control_period_s) > 1e-9:
+            raise AmsError(f"{policy.path}: control period {policy.control_period_s} s is "
+                           f"not a multiple of the model's {self.model.opt.timestep} s")
+        self.qadr = robot.qpos_adr
+        self.vadr = self.model.jnt_dofadr[self.model.actuator_trnid[:, 0]]
+        self.tracked = [robot.body_index(b) for b in policy.body_names]
+        self.anchor = robot.body_index(policy.anchor_body)
+        self.feet = [robot.body_index(b) for b in robot.foot_bodies]
+        prop = sum(t["size"] for t in policy.layout if t["name"] in PROPRIOCEPTION)
+        self.prop_size = prop
+        self.obs_size = layout_size(policy.layout)
+
+    # -- state -------------------------------------------------------------------------
+    def _derive(self) -> None:
+        """Kinematics and velocities of the state the substeps ended in (as the training
+        backend reads them), contact forces of the last solve."""
+        m, d = self.model, self.data
+        mujoco.mj_rnePostConstraint(m, d)
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_comVel(m, d)
+
+    def reset(self, clip: Clip) -> np.ndarray:
+        m, d = self.model, self.data
+        mujoco.mj_resetDataKeyframe(m, d, m.key("default").id)
+        low, high = self.robot.joint_limits[:, 0], self.robot.joint_limits[:, 1]
+        d.qpos[:3] = clip.root_pos[0]
+        d.qpos[3:7] = clip.root_quat[0]
+        d.qpos[self.qadr] = np.clip(clip.joint_pos[0], low, high)
+        d.qvel[:3] = clip.body_lin_vel_w[0, 0]
+        d.qvel[3:6] = _mat(clip.root_quat[0]).T @ clip.body_ang_vel_w[0, 0]
+        d.qvel[self.vadr] = clip.joint_vel[0]
+        self._derive()
+        self.clip, self.frame = clip, 0
+        self.ref_rot = _mat(clip.body_quat_w.reshape(-1, 4)).reshape(clip.frames, -1, 3, 3)
+        self.action = np.zeros(len(self.policy.joint_names))
+        prop = self._proprioception()
+        self.history = np.tile(prop, (self.policy.history, 1))
+        return self._observation()
+
+    def _proprioception(self) -> np.ndarray:
+        d = self.data
+        root = d.xmat[1].reshape(3, 3)
+        ang_world = d.cvel[1, :3]
+        return np.concatenate([d.qpos[self.qadr] - self.policy.default_joint_pos,
+                               d.qvel[self.vadr], root.T @ ang_world, -root[2, :],
+                               self.action])
+
+    def _observation(self) -> np.ndarray:
+        c, f = self.clip, self.frame
+        anchor_rot = self.data.xmat[self.anchor + 1].reshape(3, 3)
+        ref_anchor = self.ref_rot[f, self.anchor]
+        rel = anchor_rot.T @ ref_anchor
+        ref_root = self.ref_rot[f, 0]
+        reference = np.concatenate([c.joint_pos[f], rel[:, :2].T.reshape(6),
+                                    ref_root.T @ c.body_lin_vel_w[f, 0],
+                                    ref_root.T @ c.body_ang_vel_w[f, 0]])
+        return np.concatenate([self.history.reshape(-1), reference])[None].astype(np.float32)
+
+    def step(self, obs: np.ndarray) -> np.ndarray:
+        """One control period: the policy's action → PD targets → physics → next obs."""
+        p = self.policy
+        action = np.clip(p(obs)[0].astype(np.float64), -p.action_clip, p.action_clip)
+        nxt = min(self.frame + 1, self.clip.frames - 1)
+        base = self.clip.joint_pos[nxt] if p.action_offset == "reference" \
+            else p.default_joint_pos
+        self.data.ctrl[:] = base + p.action_scale * action
+        mujoco.mj_step(self.model, self.data, self.decimation)
+        self._derive()
+        self.frame, self.action = nxt, action
+        self.history = np.concatenate([self.history[1:], self._proprioception()[None]])
+        return self._observation()
+
+    # -- what evaluation records ----------------------------------------------------------
+    def record(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        d, c, f = self.data, self.clip, self.frame
+        pos = d.xpos[1:][self.tracked].copy()
+        ref = c.body_pos_w[f, self.tracked]
+        force = np.linalg.norm(d.cfrc_ext[1:][self.feet, 3:], axis=-1)
+        ang = d.cvel[1:][self.feet, :3]
+        lin = d.cvel[1:][self.feet, 3:] + np.cross(ang, d.xpos[1:][self.feet]
+                                                   - d.subtree_com[1])
+        return pos, ref, force > CONTACT_THRESHOLD_N, c.contacts[f], lin
+
+
+def play_clip(player: Player, clip: Clip, split: str = "train") -> Rollout:
+    """One rollout from frame 0 to the clip's end (the paper's rule decides success)."""
+    obs = player.reset(clip)
+    records = []
+    for _ in range(clip.frames - 1):
+        obs = player.step(obs)
+        records.append(player.record())
+    pos, ref, contacts, ref_contacts, foot_vel = (np.stack(x) for x in zip(*records,
+                                                                           strict=True))
+    return Rollout(name=clip.name, source=clip.source, split=split, body_pos=pos,
+                   ref_body_pos=ref, contacts=contacts, ref_contacts=ref_contacts,
+                   foot_vel=foot_vel)

@@ -1,0 +1,52 @@
+"""`ams play`: every clip of a library through an exported policy, with the paper's metrics."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+from ams.atomic import write_text_atomic
+from ams.deploy.play import Player, play_clip
+from ams.deploy.policy_file import load_policy_file
+from ams.errors import AmsError
+from ams.evaluate.metrics import by_split, evaluate_rollout
+from ams.motion.clip import load_clip
+from ams.motion.library import Library
+from ams.robot import load_robot
+
+
+def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
+                split: str | None = None) -> dict:
+    """Metrics per clip and over all of them (the layout of ``ams eval``'s groups)."""
+    policy = load_policy_file(policy_path)
+    robot = load_robot(policy.robot)
+    if motion.is_dir():
+        library = Library.open(motion)
+        names = [n for n, e in library.entries.items() if split in (None, e.split)]
+        clips = [(library.load(n), library.entries[n].split) for n in names]
+    elif motion.suffix == ".npz":
+        clips = [(load_clip(motion), "train")]
+    else:
+        raise AmsError(f"--motion {motion}: a clip (.npz) or a library folder")
+    if not clips:
+        raise AmsError(f"{motion}: no clips{f' in split {split}' if split else ''}")
+    player = Player(policy, robot)
+    for clip, _ in clips:
+        if abs(clip.fps * policy.control_period_s - 1.0) > 1e-6:
+            raise AmsError(f"{clip.name}: {clip.fps:g} fps, the policy runs at "
+                           f"{1 / policy.control_period_s:g} Hz")
+    metrics = [evaluate_rollout(play_clip(player, clip, s)) for clip, s in clips]
+    result = {"policy": str(policy_path), "motions": str(motion),
+              "groups": by_split(metrics),
+              "clips": [{"name": m.name, "split": m.split, "success": m.success,
+                         "frames": m.frames, "g_mpjpe_mm": m.g_mpjpe_mm,
+                         "mpjpe_mm": m.mpjpe_mm} for m in metrics]}
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(out / "play_metrics.json", json.dumps(result, indent=1) + "\n")
+        with open(out / "play_per_clip.csv", "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(result["clips"][0]))
+            writer.writeheader()
+            writer.writerows(result["clips"])
+    return result

@@ -1,0 +1,111 @@
+"""ONNX export and sim2sim from the exported file alone."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import onnx
+import pytest
+import torch
+
+from ams.deploy.play import Player
+from ams.deploy.policy_file import load_policy_file
+from ams.evaluate.policy import Policy
+from ams.evaluate.rollout import evaluation_task
+from ams.learn import session
+from ams.learn.config import config_from_run
+from ams.learn.rundir import RunDir
+from ams.motion.library import Library
+from ams.task.env import TrackingEnv
+from ams.task.motions import standing_reference
+
+from .conftest import run_ams
+
+pytestmark = pytest.mark.slow  # real PPO and DAgger runs and CLI subprocesses
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory, g1_23):
+    root = tmp_path_factory.mktemp("deploy")
+    lib = Library(root / "lib")
+    lib.add(standing_reference(g1_23, 1.0))
+    balance = standing_reference(g1_23, 0.8)
+    balance.name, balance.source, balance.support_foot = "balance", "synthetic", "left"
+    lib.add(balance, "test")
+    lib.save()
+    small = {"num_envs": 4, "max_iterations": 2, "seed": 1}
+    session.new_teacher("ams", root / "lib", root / "teacher", compile=False, **small).train()
+    session.new_student(root / "teacher", root / "student", **small).train()
+    assert run_ams("export", root / "student", "--out", root / "student.onnx").returncode == 0
+    return root
+
+
+def test_export_is_one_file_with_the_metadata_deployments_read(runs, g1_23):
+    files = sorted(p.name for p in runs.iterdir() if p.name.startswith("student.onnx"))
+    assert files == ["student.onnx"]  # weights inside, no side .onnx.data file
+    meta = {p.key: p.value for p in onnx.load(str(runs / "student.onnx")).metadata_props}
+    assert meta["joint_names"].split(",") == g1_23.joint_names
+    np.testing.assert_allclose([float(v) for v in meta["joint_stiffness"].split(",")],
+                               g1_23.kp, rtol=1e-5)
+    for key in ("joint_damping", "default_joint_pos", "action_scale", "observation_names",
+                "observation_history_lengths", "anchor_body_name", "body_names"):
+        assert meta[key]
+    layout = json.loads(meta["ams_observation_layout"])
+    assert sum(t["size"] * t["history"] for t in layout) == 410  # 5 × 75 + 35
+
+
+def test_onnx_actions_and_observations_equal_the_training_code(runs, g1_23):
+    cfg = config_from_run(RunDir(runs / "student").read_config(), runs / "student")
+    clip = Library.open(runs / "lib").load("balance")
+    env = TrackingEnv(evaluation_task(cfg.task, False), g1_23, [clip], 1)
+    ids = torch.arange(1)
+    obs = env.reset_to(ids, ids, torch.zeros_like(ids))
+    policy = Policy(runs / "student", obs, env.num_actions)
+    exported = load_policy_file(runs / "student.onnx")
+    player = Player(exported, g1_23)
+    mine = player.reset(clip)
+    for _ in range(30):
+        np.testing.assert_allclose(mine, obs["student"].numpy(), atol=1e-4)
+        np.testing.assert_allclose(exported(mine), policy(obs).numpy(), atol=1e-4)
+        obs, _, _, _ = env.step(policy(obs))
+        mine = player.step(mine)
+
+
+def test_play_reports_what_ams_eval_reports_without_importing_torch(runs):
+    code = ("import json, sys; from pathlib import Path; from ams.deploy.run import "
+            f"play_policy; r = play_policy(Path('{runs}/student.onnx'), Path('{runs}/lib')); "
+            "print(json.dumps({'torch': 'torch' in sys.modules, 'groups': r['groups']}))")
+    played = json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True,
+                                       text=True, check=True, timeout=300).stdout)
+    assert played["torch"] is False
+    result = run_ams("eval", "--policy", runs / "student", "--motions", runs / "lib", "--out",
+                     runs / "ev")
+    assert result.returncode == 0, result.stderr
+    evaluated = json.loads((runs / "ev" / "metrics.json").read_text())["groups"]
+    for group, values in evaluated.items():
+        mine = played["groups"][group]
+        assert mine["success_pct"] == values["success_pct"]
+        assert mine["frames"] == values["frames"]
+        assert abs(mine["g_mpjpe_mm"] - values["g_mpjpe_mm"]) < 1.0  # float32 vs float64
+
+
+def test_play_refuses_a_policy_for_another_joint_order(runs, tmp_path):
+    proto = onnx.load(str(runs / "student.onnx"))
+    for entry in proto.metadata_props:
+        if entry.key == "joint_names":
+            names = entry.value.split(",")
+            names[0], names[1] = names[1], names[0]
+            entry.value = ",".join(names)
+    onnx.save(proto, str(tmp_path / "swapped.onnx"))
+    result = run_ams("play", tmp_path / "swapped.onnx", "--motion", runs / "lib")
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 2 and len(lines) == 1 and "joint order" in lines[0]
+
+
+def test_exporting_a_teacher_run_needs_the_teacher_flag(runs, tmp_path):
+    result = run_ams("export", runs / "teacher", "--out", tmp_path / "t.onnx")
+    assert result.returncode == 2 and "--teacher" in result.stderr
+    assert run_ams("export", runs / "teacher", "--teacher", "--out",
+                   tmp_path / "t.onnx").returncode == 0
+    assert load_policy_file(tmp_path / "t.onnx").kind == "teacher"
