@@ -31,6 +31,12 @@ def holosoma_paths() -> list[Path]:
 
 
 @pytest.fixture(scope="session")
+def flat_ground_paths(holosoma_paths: list[Path]) -> list[Path]:
+    """The holosoma clips made on flat ground (the crawl is on a slope: below z = 0)."""
+    return [p for p in holosoma_paths if "slope" not in p.stem]
+
+
+@pytest.fixture(scope="session")
 def real_clip_29(g1_29: Robot, holosoma_paths: list[Path]) -> Clip:
     """A real 29-DoF G1 motion (human box-carrying) from the holosoma wheel."""
     path = next(p for p in holosoma_paths if p.stem == "sub3_largebox_003_mj")

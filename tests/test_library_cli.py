@@ -13,26 +13,33 @@ from .conftest import run_ams, standing_clip
 
 
 @pytest.fixture(scope="module")
-def library(tmp_path_factory, holosoma_paths):
+def library(tmp_path_factory, flat_ground_paths):
     root = tmp_path_factory.mktemp("lib")
-    result = run_ams("motion", "import", *holosoma_paths, "--into", root, "--source", "mocap")
+    result = run_ams("motion", "import", *flat_ground_paths, "--into", root, "--source", "mocap")
     assert result.returncode == 0, result.stderr
     return root
 
 
-def test_import_writes_clips_and_manifest(library, holosoma_paths):
+def test_import_writes_clips_and_manifest(library, flat_ground_paths):
     manifest = json.loads((library / "manifest.json").read_text())
     names = sorted(e["name"] for e in manifest["clips"])
-    assert names == sorted(p.stem for p in holosoma_paths)
+    assert names == sorted(p.stem for p in flat_ground_paths)
     for entry in manifest["clips"]:
         assert set(entry) >= {"name", "source", "split", "frames", "fps", "sha256"}
         assert entry["fps"] == 50.0 and entry["split"] == "train" and entry["source"] == "mocap"
         assert (library / entry["file"]).exists()
 
 
-def test_import_is_idempotent(library, holosoma_paths):
+def test_a_clip_below_the_floor_is_refused(holosoma_paths, tmp_path):
+    slope = next(p for p in holosoma_paths if "slope" in p.stem)  # made on a slope terrain
+    result = run_ams("motion", "import", slope, "--into", tmp_path / "lib")
+    assert result.returncode == 2 and "below the floor" in result.stderr
+    assert not (tmp_path / "lib" / "manifest.json").exists()
+
+
+def test_import_is_idempotent(library, flat_ground_paths):
     before = {p.name: p.read_bytes() for p in library.iterdir()}
-    result = run_ams("motion", "import", *holosoma_paths, "--into", library, "--source", "mocap")
+    result = run_ams("motion", "import", *flat_ground_paths, "--into", library, "--source", "mocap")
     assert result.returncode == 0 and "0 written" in result.stdout
     assert {p.name: p.read_bytes() for p in library.iterdir()} == before
 
@@ -42,14 +49,14 @@ def test_imported_clips_are_valid(library):
     for name in lib.entries:
         assert check_clip(lib.load(name)) == []
     result = run_ams("motion", "check", library)
-    assert result.returncode == 0 and "3 clips checked, 0 invalid" in result.stdout
+    assert result.returncode == 0 and "2 clips checked, 0 invalid" in result.stdout
 
 
 def test_ls_prints_counts_and_seconds(library):
     result = run_ams("motion", "ls", library)
     assert result.returncode == 0
     mocap = next(line for line in result.stdout.splitlines() if "mocap" in line)
-    assert "train" in mocap and " 3 " in mocap
+    assert "train" in mocap and " 2 " in mocap
     total = sum(e.seconds for e in Library.open(library).entries.values())
     assert f"{total:.1f}" in result.stdout
 
@@ -117,12 +124,12 @@ def _bad_inputs(tmp_path, real_npz):
 
 
 @pytest.mark.slow
-def test_bad_input_is_one_line_and_leaves_the_library_untouched(library, holosoma_paths,
+def test_bad_input_is_one_line_and_leaves_the_library_untouched(library, flat_ground_paths,
                                                                  tmp_path):
     before = {p.name: p.read_bytes() for p in library.iterdir()}
-    for path, phrase in _bad_inputs(tmp_path, holosoma_paths[0]).items():
+    for path, phrase in _bad_inputs(tmp_path, flat_ground_paths[0]).items():
         # A good file beside the bad one: nothing at all may be written.
-        result = run_ams("motion", "import", holosoma_paths[0], path, "--into", library,
+        result = run_ams("motion", "import", flat_ground_paths[0], path, "--into", library,
                          "--source", "mocap", "--split", "test")
         lines = result.stderr.strip().splitlines()
         assert result.returncode == 2, (path, result.stderr)
@@ -132,8 +139,8 @@ def test_bad_input_is_one_line_and_leaves_the_library_untouched(library, holosom
         assert {p.name: p.read_bytes() for p in library.iterdir()} == before
 
 
-def test_unknown_option_values_are_clear_errors(tmp_path, holosoma_paths):
-    result = run_ams("motion", "import", holosoma_paths[0], "--into", tmp_path / "x",
+def test_unknown_option_values_are_clear_errors(tmp_path, flat_ground_paths):
+    result = run_ams("motion", "import", flat_ground_paths[0], "--into", tmp_path / "x",
                      "--source", "dream")
     assert result.returncode == 2 and "--source must be one of" in result.stderr
     result = run_ams("motion", "ls", tmp_path / "nowhere")

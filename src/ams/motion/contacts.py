@@ -1,14 +1,17 @@
 """Foot contact labels from kinematics, for sources that carry none.
 
-A foot is in contact when its sole site is near the floor and barely moving horizontally,
-the usual rule in retargeting pipelines (height and speed thresholds, floor at z = 0).
+A foot is in contact when its sole site is on the floor and barely moving horizontally,
+the usual rule in retargeting pipelines (height and speed thresholds, floor at z = 0). "On
+the floor" is the clip checks' rule (ams.robot.floor), so a label never contradicts it.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-CONTACT_HEIGHT_M = 0.04
+from ams.robot.floor import FLOOR_TOLERANCE_M
+
+CONTACT_HEIGHT_M = FLOOR_TOLERANCE_M
 CONTACT_SPEED_M_S = 0.3
 
 
