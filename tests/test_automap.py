@@ -149,3 +149,26 @@ def test_a_partial_skeleton_map_overrides_the_automatic_one(cmu, tmp_path):
     assert human.conventions["joints"]["head"] == "ns:Neck1"
     assert human.conventions["joints"]["left_knee"] == "ns:LeftLeg"
     assert "skeleton map" in human.conventions["mapping"]
+
+
+@pytest.mark.slow
+def test_a_folder_of_mixed_bvh_files_gives_one_report(cmu, tmp_path):
+    folder = tmp_path / "mixed"
+    folder.mkdir()
+    write_bvh(folder / "cmu_names.bvh", cmu)
+    write_bvh(folder / "mixamo_cm_zup.bvh", cmu, names=[f"mixamorig:{n}" for n in
+                                                       cmu.joint_names],
+              scale=bvh_io.UNITS["cmu"] / bvh_io.UNITS["cm"], axes=bvh_io.UP_ROTATIONS["y"])
+    leg = {"RHipJoint", "RightUpLeg", "RightLeg", "RightFoot", "RightToeBase"}
+    write_bvh(folder / "one_leg.bvh", cmu,
+              keep=[j for j, n in enumerate(cmu.joint_names) if n not in leg])
+    result = run_ams("retarget", folder, "--out", tmp_path / "lib")
+    assert result.returncode == 0, result.stderr  # not everything failed
+    rows = {r["name"]: r for r in json.loads(
+        (tmp_path / "lib" / "retarget_report.json").read_text())["clips"]}
+    assert rows["one_leg"]["status"] == "error" and "right_hip" in rows["one_leg"]["reason"]
+    assert rows["cmu_names"]["conventions"]["mapping"] == "built-in"
+    mixamo = rows["mixamo_cm_zup"]["conventions"]
+    assert mixamo["mapping"] == "names" and mixamo["up"].startswith("z")
+    assert mixamo["unit"].startswith("cm")
+    assert rows["mixamo_cm_zup"]["frames_in"] == rows["cmu_names"]["frames_in"]
