@@ -19,15 +19,13 @@ from ams.robot import load_robot
 from ams.task.config import TaskConfig, TerminationConfig
 from ams.task.env import TrackingEnv
 
-NEVER = float("inf")
-
 
 def evaluation_task(task: TaskConfig, randomize: bool) -> TaskConfig:
     cfg = dataclasses.replace(
         task,
         command=dataclasses.replace(task.command, init_joint_noise=0.0, init_root_noise=0.0,
                                     max_episode_s=1e9),
-        terminations=TerminationConfig(NEVER, NEVER, NEVER, NEVER, -NEVER),
+        terminations=TerminationConfig.off(),
         randomization=dataclasses.replace(task.randomization, enabled=randomize),
         assist=None,  # a training aid only
     )

@@ -73,6 +73,13 @@ class TerminationConfig:
     mean_body_deviation: float = FAILURE_DEVIATION_M
     fall_height: float = 0.2  # m, pelvis below this is a fall
 
+    @classmethod
+    def off(cls) -> TerminationConfig:
+        """No rule ever fires (evaluation: the paper's 0.5 m rule is applied afterwards)."""
+        never = float("inf")
+        return cls(anchor_height=never, anchor_tilt=never, end_effector_height=never,
+                   mean_body_deviation=never, fall_height=-never)
+
 
 @dataclass
 class RandomizationConfig:
