@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from ams.motion.clip import clip_from_joints
-from ams.task.config import COM_ALIGNMENT, task_preset
+from ams.task.config import task_preset
 from ams.task.env import TrackingEnv
 from ams.task.motions import standing_reference
 
@@ -52,9 +52,7 @@ def _perturbed_env(env, joint_delta=0.0, root_delta=(0, 0, 0), yaw=0.0, pitch=0.
 
 
 def test_every_tracking_term_peaks_at_the_reference_and_falls_with_error(g1_23, stand):
-    cfg = _preset()
-    cfg.rewards = (*cfg.rewards, COM_ALIGNMENT)
-    env = TrackingEnv(cfg, g1_23, [_synthetic(stand)], num_envs=1)
+    env = TrackingEnv(_preset(), g1_23, [_synthetic(stand)], num_envs=1)
     terminated = torch.zeros(1, dtype=torch.bool)
     env.reward(_perturbed_env(env), terminated)
     exact = {k: float(v) / (env.step_dt * t.weight) for t in env.terms

@@ -109,14 +109,16 @@ GENERAL_TERMS: tuple[RewardTerm, ...] = (
     RewardTerm("undesired_contacts", -0.1),
     RewardTerm("termination", -10.0),
 )
+# The paper's balance priors (synthetic clips only): the CoM inside the support region,
+# the CoM where the reference has it over its feet ("centre-of-mass alignment", σ: 3 cm;
+# with it both clips of seed 11 and of seed 12 were tracked end to end within 20 laptop
+# minutes, without it no run tracked both: README, "Learning on a laptop"), contacts as
+# labelled.
 BALANCE_PRIORS: tuple[RewardTerm, ...] = (
     RewardTerm("com_support", 1.0, 0.0025, prior=True),
+    RewardTerm("com_alignment", 1.0, 0.001, prior=True),
     RewardTerm("contact_consistency", 0.5, prior=True),
 )
-# The paper's "centre-of-mass alignment" read literally: the CoM where the reference has it
-# over its feet (σ: 3 cm). An option (ams train --set, or this preset row) until a paired
-# run shows it helps; the support-region term above is the default prior.
-COM_ALIGNMENT = RewardTerm("com_alignment", 1.0, 0.001, prior=True)
 # OmniH2O's reward set (DESIGN.md): exp(−e/σ) with squared e, its own weights.
 OMNIH2O_TERMS: tuple[RewardTerm, ...] = (
     RewardTerm("joint_pos", 32.0, 0.5),
