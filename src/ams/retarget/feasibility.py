@@ -132,6 +132,10 @@ def measure(robot: Robot, model: mujoco.MjModel, qpos: np.ndarray,
     data = mujoco.MjData(model)
     geoms = [g for g in range(model.ngeom) if model.geom(g).name.endswith("_collision")]
     foot = np.array([model.geom(g).name.split("_")[1].startswith("foot") for g in geoms])
+    # Each sole's height is its lowest collision point, as the clip check's floor rule
+    # (ams.robot.floor) measures it, so a kept frame never fails `ams motion check`.
+    sides = [foot & np.array([model.geom(g).name.startswith(side) for g in geoms])
+             for side in ("left", "right")]
     floor = model.geom("floor").id
     soles = [model.site(s).id for s in robot.foot_sites]
     wrists = [model.site("ams_left_wrist").id, model.site("ams_right_wrist").id]
@@ -153,7 +157,7 @@ def measure(robot: Robot, model: mujoco.MjModel, qpos: np.ndarray,
         low = data.geom_xpos[geoms, 2] - np.abs(axis_z) * half - radius
         out.lowest_foot[t] = low[foot].min()
         out.lowest_body[t] = low[~foot].min()
-        out.sole_z[t] = data.site_xpos[soles, 2]
+        out.sole_z[t] = [low[side].min() for side in sides]
         out.tilt_deg[t] = np.degrees(np.arccos(np.clip(data.xmat[torso, 8], -1.0, 1.0)))
         ee = np.concatenate([data.site_xpos[wrists], data.site_xpos[soles]])
         out.ee_error[t] = np.linalg.norm(ee - ee_targets[t], axis=-1)
