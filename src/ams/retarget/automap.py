@@ -52,17 +52,12 @@ def parse_name(name: str) -> JointName:
     words = [w.lower() for w in _WORD.findall(bare)]
     words = [w for w in words if w not in _NOISE and not w.isdigit()] or words
     side = None
-    for i in (0, len(words) - 1):
-        if words and words[i] in _LEFT | _RIGHT:
+    # A side word at either end first ("LeftUpLeg", "thigh.L"), then anywhere ("Bip01 L Thigh").
+    for i in dict.fromkeys([0, len(words) - 1, *range(len(words))]):
+        if 0 <= i < len(words) and words[i] in _LEFT | _RIGHT:
             side = "left" if words[i] in _LEFT else "right"
-            words = words[1:] if i == 0 else words[:-1]
+            words = words[:i] + words[i + 1:]
             break
-    else:
-        for i, w in enumerate(words):  # "Bip01 L Thigh", "LeftUpLeg" with the side inside
-            if w in _LEFT | _RIGHT:
-                side = "left" if w in _LEFT else "right"
-                words = words[:i] + words[i + 1:]
-                break
     helper = any(w in _SKIP for w in words)
     return JointName(side, "".join(words), helper)
 
@@ -118,6 +113,13 @@ def _first_real(sk: Skeleton, parsed: list[JointName], joints: list[int]) -> int
     return None
 
 
+def _pick(sk: Skeleton, parsed: list[JointName], part: str, side: str | None,
+          among: list[int]) -> int | None:
+    """The first of ``among`` named like ``part``, else the first real joint of them."""
+    named = _named(sk, parsed, part, side, among)
+    return named[0] if named else _first_real(sk, parsed, among)
+
+
 def map_by_names(sk: Skeleton) -> dict[str, str]:
     """Keypoint → joint name for every keypoint the names and hierarchy give."""
     parsed = [parse_name(n) for n in sk.names]
@@ -126,33 +128,21 @@ def map_by_names(sk: Skeleton) -> dict[str, str]:
         knees = _named(sk, parsed, "knee", side)
         if knees:
             knee = min(knees, key=lambda j: len(sk.ancestors(j)))  # the shallowest
-            hips = _named(sk, parsed, "hip", side, sk.ancestors(knee))
-            hip = hips[0] if hips else _first_real(sk, parsed, sk.ancestors(knee))
-            below = sk.descendants(knee)
-            ankles = _named(sk, parsed, "ankle", side, below)
-            ankle = ankles[0] if ankles else _first_real(sk, parsed, below)
             found[f"{side}_knee"] = knee
-            if hip is not None:
-                found[f"{side}_hip"] = hip
-            if ankle is not None:
-                found[f"{side}_ankle"] = ankle
-                after = sk.descendants(ankle)
-                toes = _named(sk, parsed, "toe", side, after)
-                toe = toes[0] if toes else _first_real(sk, parsed, after)
-                if toe is not None:
-                    found[f"{side}_toe"] = toe
+            hip = _pick(sk, parsed, "hip", side, sk.ancestors(knee))
+            ankle = _pick(sk, parsed, "ankle", side, sk.descendants(knee))
+            toe = _pick(sk, parsed, "toe", side, sk.descendants(ankle)) \
+                if ankle is not None else None
+            found.update({f"{side}_{k}": j for k, j in
+                          (("hip", hip), ("ankle", ankle), ("toe", toe)) if j is not None})
         elbows = _named(sk, parsed, "elbow", side)
         if elbows:
             elbow = min(elbows, key=lambda j: len(sk.ancestors(j)))
             found[f"{side}_elbow"] = elbow
-            shoulder = _first_real(sk, parsed, sk.ancestors(elbow))
-            if shoulder is not None:
-                found[f"{side}_shoulder"] = shoulder
-            below = sk.descendants(elbow)
-            wrists = _named(sk, parsed, "wrist", side, below)
-            wrist = wrists[0] if wrists else _first_real(sk, parsed, below)
-            if wrist is not None:
-                found[f"{side}_wrist"] = wrist
+            shoulder = _first_real(sk, parsed, sk.ancestors(elbow))  # the upper-arm joint
+            wrist = _pick(sk, parsed, "wrist", side, sk.descendants(elbow))
+            found.update({f"{side}_{k}": j for k, j in
+                          (("shoulder", shoulder), ("wrist", wrist)) if j is not None})
     heads = _named(sk, parsed, "head", None)
     if heads:
         found["head"] = heads[0]
