@@ -3,6 +3,7 @@ and the metadata a deployment needs under the keys BeyondMimic and mjlab readers
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 
@@ -47,18 +48,15 @@ def export_policy(run: Path, out: Path, teacher: bool = False,
     group = policy.group
     example = obs[group][:1].float()
     model = policy.model.as_onnx().to("cpu").eval()
-    if getattr(model, "is_recurrent", False):
-        raise AmsError(f"{run}: recurrent policies are not exported")
     out = Path(out)
     if out.suffix != ".onnx":
         raise AmsError(f"--out {out}: the file must end in .onnx")
-    tmp = out.with_name(f".{out.name}.tmp")
-    torch.onnx.export(model, (example,), str(tmp), input_names=["obs"],
+    graph = io.BytesIO()  # in memory: the file is written once, with its metadata
+    torch.onnx.export(model, (example,), graph, input_names=["obs"],
                       output_names=["actions"], dynamic_axes={"obs": {0: "batch"},
                                                               "actions": {0: "batch"}},
                       opset_version=18, dynamo=False)
-    proto = onnx.load(str(tmp))
-    tmp.unlink()
+    proto = onnx.load_from_string(graph.getvalue())
     layout = (student_layout(robot.num_dof, cfg.observations.history) if group == "student"
               else [{"name": "teacher", "size": int(example.shape[1]), "history": 1}])
     if layout_size(layout) != example.shape[1]:
