@@ -11,15 +11,18 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from ams.deploy.layout import PROPRIOCEPTION, layout_size
+from ams.deploy.layout import layout_size
 from ams.deploy.policy_file import PolicyFile, check_robot
 from ams.errors import AmsError
 from ams.evaluate.metrics import Rollout
 from ams.motion.clip import Clip
 from ams.motion.quat import wxyz_to_xyzw
 from ams.robot import Robot
+from ams.robot.model import derive_after_substeps
+from ams.task.config import ObservationConfig
 
-CONTACT_THRESHOLD_N = 1.0  # as the task's observations.contact_threshold_n
+# Measured foot contact, for the contact-mismatch metric: the task's own threshold.
+CONTACT_THRESHOLD_N = ObservationConfig().contact_threshold_n
 
 
 def _mat(quat_wxyz: np.ndarray) -> np.ndarray:
@@ -54,19 +57,7 @@ class Player:
         self.tracked = [robot.body_index(b) for b in policy.body_names]
         self.anchor = robot.body_index(policy.anchor_body)
         self.feet = [robot.body_index(b) for b in robot.foot_bodies]
-        prop = sum(t["size"] for t in policy.layout if t["name"] in PROPRIOCEPTION)
-        self.prop_size = prop
         self.obs_size = layout_size(policy.layout)
-
-    # -- state -------------------------------------------------------------------------
-    def _derive(self) -> None:
-        """Kinematics and velocities of the state the substeps ended in (as the training
-        backend reads them), contact forces of the last solve."""
-        m, d = self.model, self.data
-        mujoco.mj_rnePostConstraint(m, d)
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        mujoco.mj_comVel(m, d)
 
     def reset(self, clip: Clip) -> np.ndarray:
         m, d = self.model, self.data
@@ -78,13 +69,17 @@ class Player:
         d.qvel[:3] = clip.body_lin_vel_w[0, 0]
         d.qvel[3:6] = _mat(clip.root_quat[0]).T @ clip.body_ang_vel_w[0, 0]
         d.qvel[self.vadr] = clip.joint_vel[0]
-        self._derive()
+        derive_after_substeps(self.model, self.data)
         self.clip, self.frame = clip, 0
         self.ref_rot = _mat(clip.body_quat_w.reshape(-1, 4)).reshape(clip.frames, -1, 3, 3)
         self.action = np.zeros(len(self.policy.joint_names))
         prop = self._proprioception()
         self.history = np.tile(prop, (self.policy.history, 1))
-        return self._observation()
+        obs = self._observation()
+        if obs.shape[1] != self.obs_size:
+            raise AmsError(f"{self.policy.path}: its observation layout has {self.obs_size} "
+                           f"values, this robot's student observation {obs.shape[1]}")
+        return obs
 
     def _proprioception(self) -> np.ndarray:
         d = self.data
@@ -114,7 +109,7 @@ class Player:
             else p.default_joint_pos
         self.data.ctrl[:] = base + p.action_scale * action
         mujoco.mj_step(self.model, self.data, self.decimation)
-        self._derive()
+        derive_after_substeps(self.model, self.data)
         self.frame, self.action = nxt, action
         self.history = np.concatenate([self.history[1:], self._proprioception()[None]])
         return self._observation()

@@ -140,6 +140,18 @@ def build_scene_spec(xml: Path) -> mujoco.MjSpec:
     return spec
 
 
+def derive_after_substeps(model: mujoco.MjModel, data: mujoco.MjData,
+                          contact_forces: bool = True) -> None:
+    """Kinematics and velocities at the state the substeps ended in (mj_step leaves them
+    at the state before its last integration). Contact forces (cfrc_ext) stay those of the
+    last constraint solve; ``contact_forces=False`` where mj_step already computed them
+    (a sensor needs them). The training backend and ``ams play`` both read state this way."""
+    if contact_forces:
+        mujoco.mj_rnePostConstraint(model, data)
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    mujoco.mj_comVel(model, data)
+
 def _add_default_keyframe(spec: mujoco.MjSpec, model: mujoco.MjModel) -> None:
     joints = [model.joint(j).name for j in range(model.njnt) if model.jnt_type[j] == 3]
     q_joints = [g1.default_position(n) for n in joints]

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from ams.robot import Robot
-from ams.robot.model import DECIMATION
+from ams.robot.model import DECIMATION, derive_after_substeps
 from ams.sim.backend import ModelParams, SimState
 
 # Sensors whose evaluation makes MuJoCo compute cfrc_ext (mj_rnePostConstraint).
@@ -88,14 +88,7 @@ class MujocoCpuBackend:
 
     # -- per-environment work ----------------------------------------------------------
     def _derive(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        """Kinematics and velocities at the state the substeps ended in (mj_step leaves them
-        at the state before its last integration). Contact forces (cfrc_ext) stay those of
-        the last constraint solve; mj_step already computes them when a sensor needs them."""
-        if not self._sensors_compute_cfrc:
-            mujoco.mj_rnePostConstraint(model, data)
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_comPos(model, data)
-        mujoco.mj_comVel(model, data)
+        derive_after_substeps(model, data, contact_forces=not self._sensors_compute_cfrc)
 
     def _copy_out(self, envs) -> None:
         """MjData → the shared float32 buffers. Holds the GIL, so it runs on the caller's
