@@ -33,16 +33,20 @@ def synth(
     hold_s: Annotated[float | None, typer.Option(
         help="Seconds holding the target pose [default: 1].")] = None,
     reverse: Annotated[bool, typer.Option(help="Append the init→target part reversed.")] = True,
+    split: Annotated[str, typer.Option(help="train, test or ood (held-out clips: another "
+                                             "seed, --split test)")] = "train",
 ) -> None:
     """Synthetic balance motions (Algorithm 1): resumable, deterministic per seed."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from ams.motion.library import Library
+    from ams.motion.library import SPLITS, Library
     from ams.synth.config import layout_config
     from ams.synth.generate import clip_name, existing_indices, run_synth
     from ams.synth.sheet import contact_sheet
 
     cfg = layout_config(fps, segment_s, hold_s, reverse)  # bad options: before any output
+    if split not in SPLITS:
+        raise AmsError(f"--split must be one of {', '.join(SPLITS)}, got {split!r}")
     if count < 0 or workers < 1:
         raise AmsError(f"--count must be ≥ 0 and --workers ≥ 1, got {count} and {workers}")
     if out.exists() and not out.is_dir():
@@ -57,7 +61,8 @@ def synth(
                             description=f"synth · accepted {summary.acceptance:.0%} "
                                         f"of {summary.tried}")
 
-        summary = run_synth(out, count, robot, seed, workers, cfg=cfg, on_outcome=update)
+        summary = run_synth(out, count, robot, seed, workers, cfg=cfg, on_outcome=update,
+                             split=split)
     if summary.tried == 0:
         console.print(f"{out}: already has {summary.existing} clips of {robot} seed {seed}",
                       soft_wrap=True)
