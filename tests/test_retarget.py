@@ -455,3 +455,24 @@ def test_cli_retargets_an_amass_clip_with_the_users_body_model(tmp_path: Path) -
     assert check_clip(clip) == [] and clip.source == "mocap"
     assert abs(clip.frames - 100) <= 1  # 2 s at 50 fps
     assert clip.root_pos[-1, 0] - clip.root_pos[0, 0] > 0.2  # it travelled forward
+
+
+def test_retargeted_motion_is_smooth_enough_to_follow(g1_23: Robot, cmu_points: np.ndarray):
+    """The IK follows every wobble of the MoCap keypoints and of its own warm start: without
+    the low-pass filter, CMU 01_01's pelvis accelerates at a median 4.7 m/s² (p99 87) and
+    its joints at p99 ≈ 330 rad/s², while the person stands and steps. A robot cannot
+    follow that, and its finite-difference velocities (observed and rewarded) are noise."""
+    from ams.retarget import pipeline
+
+    def roughness(cutoff: float | None) -> tuple[float, float]:
+        result = retarget_points("cmu_01_01", "01_01.bvh", cmu_points, CMU_FPS, g1_23,
+                                 smoothing_hz=cutoff)
+        q = result.qpos[10:]  # after the IK's cold start
+        root = np.linalg.norm(np.diff(q[:, :3], 2, axis=0), axis=1) * 50.0 ** 2
+        joints = np.abs(np.diff(q[:, g1_23.qpos_adr], 2, axis=0)) * 50.0 ** 2
+        return float(np.percentile(root, 99)), float(np.percentile(joints, 99))
+
+    raw_root, raw_joints = roughness(None)
+    root, joints = roughness(pipeline.SMOOTHING_HZ)
+    assert root < 25.0 and joints < 150.0, (root, joints)
+    assert root < raw_root / 2 and joints < raw_joints / 2, (raw_root, raw_joints)

@@ -6,8 +6,10 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from scipy.signal import butter, filtfilt
 
 from ams.motion.clip import Clip, clip_from_joints
+from ams.motion.quat import continuous
 from ams.retarget.feasibility import Measures, Report, Rules, evaluate, measure
 from ams.retarget.ik import FrameIK, solve_clip
 from ams.retarget.skeletons import SkeletonMap
@@ -46,6 +48,36 @@ class Result:
         return out
 
 
+# Zero-phase low-pass cutoff for human keypoints and for the robot motion the IK makes of
+# them: the 6 Hz of gait biomechanics. Unfiltered, CMU keypoints resampled to 50 Hz put a
+# median 7 m/s² (p99 37) on a near-still pelvis, and the warm-started IK doubles the peaks:
+# references a robot cannot follow, whose finite-difference velocities are noise.
+SMOOTHING_HZ = 6.0
+
+
+def lowpass(x: np.ndarray, fps: float, cutoff_hz: float | None = SMOOTHING_HZ) -> np.ndarray:
+    """A second-order Butterworth filter run forwards and backwards along axis 0 (no lag)."""
+    if cutoff_hz is None or cutoff_hz >= fps / 2 or len(x) < 4:
+        return x
+    b, a = butter(2, cutoff_hz / (fps / 2))
+    return filtfilt(b, a, x, axis=0, padlen=min(3 * max(len(a), len(b)), len(x) - 1))
+
+
+def smooth_qpos(qpos: np.ndarray, robot: Robot, fps: float,
+                cutoff_hz: float | None = SMOOTHING_HZ) -> np.ndarray:
+    """Low-pass a free-floating robot's motion: root position, root orientation (sign-
+    continuous quaternions, renormalised) and joints, kept inside the soft ranges the IK
+    keeps them in (where the tracking task's joint-limit penalty is zero)."""
+    out = qpos.copy()
+    out[:, :3] = lowpass(qpos[:, :3], fps, cutoff_hz)
+    quat = lowpass(continuous(qpos[:, 3:7]), fps, cutoff_hz)
+    out[:, 3:7] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    low, high = robot.soft_joint_limits.T
+    out[:, robot.qpos_adr] = np.clip(lowpass(qpos[:, robot.qpos_adr], fps, cutoff_hz),
+                                     low, high)
+    return out
+
+
 def resample_points(points: np.ndarray, src_fps: float, fps: float) -> np.ndarray:
     """Linear resampling of (T, K, 3) keypoints from ``src_fps`` to ``fps``."""
     times = np.arange(len(points)) / src_fps
@@ -80,12 +112,16 @@ def ground(qpos: np.ndarray, soles: np.ndarray, contacts: np.ndarray) -> np.ndar
 
 def retarget_points(name: str, origin: str, points: np.ndarray, src_fps: float,
                     robot: Robot, fps: float = 50.0, rules: Rules | None = None,
-                    ik: FrameIK | None = None) -> Result:
-    """Retarget keypoints (T, K, 3) at ``src_fps`` onto ``robot`` at ``fps``, then filter."""
+                    ik: FrameIK | None = None,
+                    smoothing_hz: float | None = SMOOTHING_HZ) -> Result:
+    """Retarget keypoints (T, K, 3) at ``src_fps`` onto ``robot`` at ``fps``, then filter
+    (``smoothing_hz=None``: no low-pass, the raw IK motion)."""
     ik = ik or FrameIK(robot)
+    # Filtered before resampling, so that noise above the new Nyquist rate cannot alias.
+    points = lowpass(points, src_fps, smoothing_hz)
     points = resample_points(points, src_fps, fps) if abs(src_fps - fps) > 1e-6 else points
     targets = build_targets(points, ik.skeleton, fps)
-    qpos = solve_clip(ik, targets, fps)
+    qpos = smooth_qpos(solve_clip(ik, targets, fps), robot, fps, smoothing_hz)
     qpos = ground(qpos, _sole_heights(ik, qpos), targets.contacts)
     joint_pos = qpos[:, robot.qpos_adr]
     joint_vel = np.gradient(joint_pos, 1.0 / fps, axis=0)

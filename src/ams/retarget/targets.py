@@ -172,6 +172,9 @@ def _fill_gaps(values: np.ndarray, known: np.ndarray) -> np.ndarray:
     return np.interp(frames, frames[known], values[known])
 
 
+CONTACT_EASE_S = 0.04  # σ of the ease between a held and a free foot
+
+
 def build_targets(human: np.ndarray, robot: RobotSkeleton, fps: float,
                   lengths: np.ndarray | None = None, hip_centred: bool = False) -> Targets:
     """IK targets from human keypoints (T, K, 3) in metres, Z-up, any floor height.
@@ -212,11 +215,17 @@ def build_targets(human: np.ndarray, robot: RobotSkeleton, fps: float,
                         np.median(pitch[:, f]) for f in range(2)])
     foot_pos = np.empty((len(points), 2, 3))
     foot_rot = np.empty((len(points), 2, 3, 3))
+    # How much each foot is held flat on the floor: 1 in contact, easing to 0 over a few
+    # frames around lift-off and touch-down. A hard 0/1 snapped the sole's height and pitch
+    # in one frame, and the IK passed the jump on to the whole body.
+    held = np.clip(gaussian_filter1d(contacts.astype(float), sigma=CONTACT_EASE_S * fps,
+                                     axis=0, mode="nearest") * 2.0, 0.0, 1.0)
+    held = np.where(contacts, 1.0, held)
     for f, side in enumerate(FEET):
-        flat = np.where(contacts[:, f], 0.0, pitch[:, f] - neutral[f])
+        flat = (1.0 - held[:, f]) * (pitch[:, f] - neutral[f])
         foot_rot[:, f] = foot_frames(heading[:, f], flat)
         foot_pos[:, f] = points[:, K[f"{side}_ankle"]] + foot_rot[:, f] @ robot.sole_offset
-        foot_pos[contacts[:, f], f, 2] = 0.0  # flat on the floor while in contact
+        foot_pos[:, f, 2] *= 1.0 - held[:, f]  # flat on the floor while in contact
         # A pitched foot in the air: lift it so its toe or heel stays above the floor.
         reach = np.where(flat > 0, robot.toe_length, robot.heel_length) * np.sin(np.abs(flat))
         foot_pos[:, f, 2] = np.maximum(foot_pos[:, f, 2], reach)
