@@ -33,6 +33,7 @@ class Rollout:
     contacts: np.ndarray  # (T, 2) bool measured
     ref_contacts: np.ndarray  # (T, 2) bool
     foot_vel: np.ndarray  # (T, 2, 3)
+    qpos: np.ndarray | None = None  # (T, nq) the robot's MuJoCo state, for `ams view`
 
 
 @dataclass

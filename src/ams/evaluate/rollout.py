@@ -48,7 +48,7 @@ def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
         obs = env.reset_to(ids, ids, torch.zeros_like(ids))
         policy = policy or make_policy(obs, env.num_actions)
         lengths = env.bank.lengths
-        records: dict[str, list] = {k: [] for k in ("pos", "ref", "c", "rc", "v")}
+        records: dict[str, list] = {k: [] for k in ("pos", "ref", "c", "rc", "v", "q")}
         for _ in range(int(lengths.max()) - 1):
             obs, _, _, info = env.step(policy(obs))
             ctx = info.context
@@ -57,6 +57,7 @@ def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
             records["c"].append(ctx.foot_contact.numpy().copy())
             records["rc"].append(ctx.ref.contacts.numpy().copy())
             records["v"].append(ctx.foot_vel.numpy().copy())
+            records["q"].append(info.qpos)
         env.close()
         stacked = {k: np.stack(v, axis=1) for k, v in records.items()}  # (N, T, ...)
         for i, clip in enumerate(group):
@@ -65,5 +66,5 @@ def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
                 name=clip.name, source=clip.source, split=splits[start + i],
                 body_pos=stacked["pos"][i, :frames], ref_body_pos=stacked["ref"][i, :frames],
                 contacts=stacked["c"][i, :frames], ref_contacts=stacked["rc"][i, :frames],
-                foot_vel=stacked["v"][i, :frames]))
+                foot_vel=stacked["v"][i, :frames], qpos=stacked["q"][i, :frames]))
     return rollouts

@@ -69,6 +69,7 @@ def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | Non
             with atomic_write(out / "rollouts" / f"{r.name}.npz") as handle:
                 np.savez_compressed(handle, body_pos=r.body_pos, ref_body_pos=r.ref_body_pos,
                                     contacts=r.contacts, ref_contacts=r.ref_contacts,
-                                    foot_vel=r.foot_vel, source=r.source, split=r.split)
+                                    foot_vel=r.foot_vel, qpos=r.qpos, source=r.source,
+                                    split=r.split)
     error_histogram(results, out / "per_motion_errors.png")
     return summary

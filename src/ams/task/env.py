@@ -64,6 +64,7 @@ class StepInfo:
     terminations: dict[str, torch.Tensor] = field(default_factory=dict)
     time_outs: torch.Tensor | None = None
     context: StepContext | None = None  # the step's state before any reset (for evaluation)
+    qpos: np.ndarray | None = None  # (N, nq) MuJoCo positions before any reset (evaluation)
     # The same terms and errors packed (Evaluation.term_means / errors_packed): a training
     # loop that logs every step reads these, one tensor each, not a dict of small ones.
     term_means: torch.Tensor | None = None
@@ -249,6 +250,8 @@ class TrackingEnv:
         tick = time.perf_counter()
         self.backend.step()
         self.physics_s += time.perf_counter() - tick
+        if self.keep_context:  # before this step's resets overwrite it
+            self.info.qpos = self.backend.qpos.copy()
         adaptive = self.adaptive
         proposal = torch.multinomial(adaptive.sampling_probs, self.num_envs, replacement=True,
                                      generator=self.generator)
