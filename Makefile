@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 AMS := $(VENV)/bin/ams
 PIP := $(PY) -m pip --disable-pip-version-check -q
 
-.PHONY: setup dev demo test test-fast lint clean
+.PHONY: setup dev browser demo test test-fast lint clean
 
 # Build .venv with the project (torch first: the CPU build 2.13.0 that pip finds on this disk).
 setup: $(VENV)/.setup-done
@@ -24,13 +24,21 @@ $(VENV)/.dev-done: $(VENV)/.setup-done
 	$(PIP) install -e '.[dev]'
 	touch $@
 
+# Debian's Chromium for the viewer's browser test (Playwright drives it; its own browser
+# download does not work offline). Needs root or sudo for apt-get.
+browser:
+	@command -v chromium >/dev/null || { \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends chromium; }
+
 demo: setup
 	$(AMS) demo --out demo
 
 lint: dev
 	$(VENV)/bin/ruff check src tests
 
-test: dev lint
+test: dev browser lint
 	$(VENV)/bin/pytest
 
 # The inner loop: everything but the tests marked slow (about two minutes on two cores).
