@@ -191,3 +191,23 @@ def test_the_page_in_a_real_browser(view_library, view_evaluation):
             browser.close()
     finally:
         app.close()
+
+
+@pytest.mark.slow
+def test_render_writes_a_video_of_the_rollout_beside_its_ghost(view_evaluation, tmp_path):
+    import av
+
+    from ams.view.content import load_content
+    from ams.view.render import render_video
+
+    evaluation, _ = view_evaluation
+    out = render_video(load_content(evaluation), tmp_path / "clip.mp4", width=96, height=64,
+                       fps=20.0, seconds=0.5)
+    with av.open(str(out)) as container:
+        frames = [f.to_ndarray(format="gray").astype(float) for f in container.decode(video=0)]
+    assert len(frames) == 11 and frames[0].shape == (64, 96)
+    assert frames[0].std() > 5.0  # the robot on the floor, not a blank frame
+    assert np.abs(frames[-1] - frames[0]).mean() > 0.2  # it moves
+    result = run_ams("render", evaluation, "--out", tmp_path / "x.mp4", "--clip", "nope")
+    assert result.returncode == 2 and "no clip 'nope'" in result.stderr
+    assert not (tmp_path / "x.mp4").exists()

@@ -36,3 +36,24 @@ def view(
         pass
     finally:
         app.close()
+
+
+def render(
+    path: Annotated[Path, typer.Argument(help="What `ams view` takes: a clip, a library, an "
+                                              "evaluation folder or a run folder.")],
+    out: Annotated[Path, typer.Option("--out", help="The MP4 file to write.")],
+    clip: Annotated[str | None, typer.Option(help="Which clip (default: the first, a "
+                                                  "rollout where there is one).")] = None,
+    seconds: Annotated[float | None, typer.Option(help="Render only the first SECONDS.")
+                       ] = None,
+    width: Annotated[int, typer.Option(help="Pixels.")] = 640,
+    height: Annotated[int, typer.Option(help="Pixels.")] = 480,
+    fps: Annotated[float, typer.Option(help="Video frame rate.")] = 30.0,
+) -> None:
+    """The viewer's scene rendered offscreen by MuJoCo (EGL or OSMesa) into an MP4: the
+    policy's robot beside its reference ghost, the camera following the pelvis."""
+    from ams.view.content import load_content
+    from ams.view.render import render_video
+
+    written = render_video(load_content(path), out, clip, width, height, fps, seconds)
+    console.print(f"ams render: {written}", soft_wrap=True)
