@@ -15,12 +15,23 @@ from ams.motion.validate import check_clip
 from ams.robot.g1 import DEFAULT_ROBOT
 
 COMPILE_MIN_MINUTES = 2.0  # shorter trainings do not repay torch.compile's one-off cost
+# Milestone 1 of the learning issue: two synthetic clips mastered in ~20 minutes at the
+# laptop budget's 128 environments (an easy one from ~7 minutes on).
+DEMO_TRAIN_MINUTES = 20.0
+DEMO_NUM_ENVS = 128
+
+
+# The laptop demo trains on a few clips, so that 20 CPU-minutes can master some of them:
+# CMU 01_03 (walking, turning; retargeted into short feasible pieces) beside the synthetic
+# balance clips. CMU 01_01 (forward jumps, a 20 s piece) and OMOMO are held out.
+MOCAP_TRAIN = ("01_03",)
+MOCAP_TEST = ("01_01",)
 
 
 def build_library(lib_dir: Path, robot: str, synth_train: int, synth_test: int,
                   workers: int, log: Callable[[str], None]) -> Library:
     """Synthetic (Algorithm 1) + retargeted CMU clips for training; held out: synthetic
-    clips of another seed and retargeted OMOMO box-carrying clips."""
+    clips of another seed and retargeted CMU jumps and OMOMO box-carrying clips."""
     from ams.assets import cmu_bvh
     from ams.retarget.run import Job, run_jobs
     from ams.synth.generate import run_synth
@@ -28,10 +39,12 @@ def build_library(lib_dir: Path, robot: str, synth_train: int, synth_test: int,
     log(f"synth: {synth_train} training and {synth_test} held-out balance clips")
     run_synth(lib_dir, synth_train, robot, seed=0, workers=workers)
     run_synth(lib_dir, synth_test, robot, seed=1, workers=workers, split="test")
-    log("retarget: CMU 01_01 and 01_03 (train), OMOMO box carrying (test)")
+    log(f"retarget: CMU {', '.join(MOCAP_TRAIN)} (train); CMU {', '.join(MOCAP_TEST)} and "
+        "OMOMO box carrying (test)")
     out = lib_dir.resolve()
-    run_jobs([Job(cmu_bvh(n).resolve(), "bvh", robot, 50.0, out) for n in ("01_01", "01_03")],
-             lib_dir, workers)
+    for names, split in ((MOCAP_TRAIN, "train"), (MOCAP_TEST, "test")):
+        run_jobs([Job(cmu_bvh(n).resolve(), "bvh", robot, 50.0, out) for n in names],
+                 lib_dir, workers, split=split)
     omomo = sorted((require(HOLOSOMA_RETARGETING) / "OMOMO_new").glob("*.pt"))
     run_jobs([Job(p.resolve(), "joints", robot, 50.0, out) for p in omomo], lib_dir, workers,
              split="test")
@@ -75,9 +88,30 @@ def _per_clip(out: Path, library: Library, splits: tuple[str, ...]) -> tuple[str
     return "\n".join(lines), tracked
 
 
-def run_demo(out: Path, robot: str = DEFAULT_ROBOT, train_minutes: float = 8.0,
-             num_envs: int = 64, synth_train: int = 8, synth_test: int = 2, workers: int = 2,
-             log: Callable[[str], None] = print) -> Path:
+def _video(out: Path, tracked: list[str], log: Callable[[str], None]) -> str:
+    """A short MP4 of the first clip tracked end to end (its rollout beside the reference
+    ghost), or a line saying why there is none."""
+    from ams.view.content import load_content
+    from ams.view.render import render_video
+
+    if not tracked:
+        return ""
+    try:
+        render_video(load_content(out / "eval_train"), out / "tracked.mp4", tracked[0],
+                     width=480, height=360, seconds=VIDEO_SECONDS)
+    except AmsError as exc:  # no offscreen OpenGL on this machine
+        log(f"render: skipped ({exc})")
+        return f"(No video: {exc})"
+    return (f"Video: [`tracked.mp4`](tracked.mp4), the first {VIDEO_SECONDS:g} s of "
+            f"`{tracked[0]}` (the policy's robot, the reference as a blue ghost).")
+
+
+VIDEO_SECONDS = 4.0
+
+
+def run_demo(out: Path, robot: str = DEFAULT_ROBOT, train_minutes: float = DEMO_TRAIN_MINUTES,
+             num_envs: int = DEMO_NUM_ENVS, synth_train: int = 3, synth_test: int = 2,
+             workers: int = 2, log: Callable[[str], None] = print) -> Path:
     """Everything the pipeline can do, at laptop scale; returns the report's path."""
     from ams.evaluate.curve import FrameZeroEvaluator
     from ams.evaluate.run import evaluate_policy
@@ -110,13 +144,14 @@ def run_demo(out: Path, robot: str = DEFAULT_ROBOT, train_minutes: float = 8.0,
     evals = {}
     for split in ("train", "test"):
         evals[split] = evaluate_policy(run, out / "library", out / f"eval_{split}", split=split,
-                                       checkpoint=checkpoint)
+                                       checkpoint=checkpoint, save_rollouts=True)
     chosen = (f"the checkpoint of iteration {best['iteration']}, the best frame-0 evaluation "
               f"on the training clips during training" if best else "the last checkpoint")
     tables = {s: render(table_rows([out / f"eval_{s}"]))["md"] for s in evals}
     per_clip, tracked = _per_clip(out, library, tuple(evals))
     verdict = (f"Tracked end to end from frame 0: {', '.join(tracked)}." if tracked else
                "No clip is tracked end to end from frame 0 yet.")
+    video = _video(out, [n for n in tracked if library.entries[n].split == "train"], log)
     report = [
         "# AMS demo report", "",
         f"Robot `{info['robot']}`: {info['num_dof']} DoF, {info['mass_kg']:.2f} kg, scene "
@@ -133,7 +168,8 @@ def run_demo(out: Path, robot: str = DEFAULT_ROBOT, train_minutes: float = 8.0,
         "## Evaluation (paper metrics, Table I layout)", "",
         f"Policy evaluated: {chosen}.", "",
         "Training clips:", "", tables["train"], "", "Held-out clips:", "", tables["test"], "",
-        "## Per clip", "", verdict, "", per_clip, "",
+        "## Per clip", "", verdict, "", video, "", per_clip, "",
+        "Watch any of them: `ams view " + str(out / "eval_train") + "` (a browser page).", "",
         "![per-motion errors](eval_train/per_motion_errors.png)", "",
         "Per-motion numbers: `eval_train/per_motion.csv`, `eval_test/per_motion.csv`.",
         "A short laptop run is a smoke test of the whole pipeline, not the paper's result.", "",

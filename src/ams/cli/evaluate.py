@@ -15,6 +15,7 @@ from ams.cli.common import (
     SeedOpt,
     console,
 )
+from ams.demo import DEMO_NUM_ENVS, DEMO_TRAIN_MINUTES
 from ams.robot.g1 import DEFAULT_ROBOT
 
 
@@ -88,8 +89,9 @@ def ablate(
 def demo(
     out: Annotated[Path, typer.Option(help="Folder for the demo's artefacts.")] = Path("demo"),
     robot: RobotOpt = DEFAULT_ROBOT,
-    train_minutes: Annotated[float, typer.Option(help="Teacher training time.")] = 8.0,
-    num_envs: Annotated[int, typer.Option(help="Training environments.")] = 64,
+    train_minutes: Annotated[float, typer.Option(help="Teacher training time.")
+                             ] = DEMO_TRAIN_MINUTES,
+    num_envs: Annotated[int, typer.Option(help="Training environments.")] = DEMO_NUM_ENVS,
 ) -> None:
     """The whole pipeline at laptop scale: synth, retarget, library, train, eval, report."""
     import torch
