@@ -14,6 +14,7 @@ from mjviser import ViserMujocoScene
 from scipy.spatial import ConvexHull, QhullError
 
 from ams.learn.curves import read_rows, sampling_series, series
+from ams.robot.g1 import DEFAULT_ROBOT
 from ams.view.content import Content, Track
 from ams.view.scene import GhostScene
 
@@ -49,7 +50,7 @@ class ViewerApp:
         self.content = content
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(dark_mode=False, control_width="large")
-        robot = content.tracks[0].robot if content.tracks else "g1_23dof"
+        robot = content.tracks[0].robot if content.tracks else DEFAULT_ROBOT
         self.ghost = any(t.qpos is not None for t in content.tracks)
         self.scene = GhostScene(robot, ghost=self.ghost)
         self.mj = ViserMujocoScene(self.server, self.scene.model, num_envs=1)
