@@ -96,14 +96,16 @@ def _video(out: Path, tracked: list[str], log: Callable[[str], None]) -> str:
 
     if not tracked:
         return ""
+    content = load_content(out / "eval_train")
+    seconds = min(VIDEO_SECONDS, next(t.seconds for t in content.tracks if t.name == tracked[0]))
     try:
-        render_video(load_content(out / "eval_train"), out / "tracked.mp4", tracked[0],
-                     width=480, height=360, seconds=VIDEO_SECONDS)
+        render_video(content, out / "tracked.mp4", tracked[0], width=480, height=360,
+                     seconds=seconds)
     except AmsError as exc:  # no offscreen OpenGL on this machine
         log(f"render: skipped ({exc})")
         return f"(No video: {exc})"
-    return (f"Video: [`tracked.mp4`](tracked.mp4), the first {VIDEO_SECONDS:g} s of "
-            f"`{tracked[0]}` (the policy's robot, the reference as a blue ghost).")
+    return (f"Video: [`tracked.mp4`](tracked.mp4), {seconds:.1f} s of `{tracked[0]}` "
+            "(the policy's robot, the reference as a blue ghost).")
 
 
 VIDEO_SECONDS = 4.0
