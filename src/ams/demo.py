@@ -6,13 +6,15 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ams.assets import HOLOSOMA_RETARGETING, require
 from ams.atomic import write_text_atomic
 from ams.errors import AmsError
-from ams.motion.library import Library
-from ams.motion.validate import check_clip
 from ams.robot.g1 import DEFAULT_ROBOT
+
+if TYPE_CHECKING:  # the `ams` command imports this module for its defaults: keep it light
+    from ams.motion.library import Library
 
 COMPILE_MIN_MINUTES = 2.0  # shorter trainings do not repay torch.compile's one-off cost
 # Milestone 1 of the learning issue: two synthetic clips mastered in ~20 minutes at the
@@ -33,6 +35,8 @@ def build_library(lib_dir: Path, robot: str, synth_train: int, synth_test: int,
     """Synthetic (Algorithm 1) + retargeted CMU clips for training; held out: synthetic
     clips of another seed and retargeted CMU jumps and OMOMO box-carrying clips."""
     from ams.assets import cmu_bvh
+    from ams.motion.library import Library
+    from ams.motion.validate import check_clip
     from ams.retarget.run import Job, run_jobs
     from ams.synth.generate import run_synth
 

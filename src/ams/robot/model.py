@@ -152,6 +152,7 @@ def derive_after_substeps(model: mujoco.MjModel, data: mujoco.MjData,
     mujoco.mj_comPos(model, data)
     mujoco.mj_comVel(model, data)
 
+
 def _add_default_keyframe(spec: mujoco.MjSpec, model: mujoco.MjModel) -> None:
     joints = [model.joint(j).name for j in range(model.njnt) if model.jnt_type[j] == 3]
     q_joints = [g1.default_position(n) for n in joints]

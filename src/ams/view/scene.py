@@ -36,7 +36,6 @@ class GhostScene:
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self.nq = self.robot.model.nq
-        self.robot_bodies = [self.model.body(b).name for b in range(1, self.robot.model.nbody)]
 
     def pose(self, robot_qpos: np.ndarray | None, ref_qpos: np.ndarray) -> mujoco.MjData:
         """Kinematics of both; a track without a rollout shows the reference on the robot
