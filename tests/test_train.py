@@ -3,6 +3,7 @@
 import json
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -144,6 +145,32 @@ def test_the_logged_frame_zero_curve_is_what_ams_eval_reports(library, tmp_path)
     assert row["Eval/g_mpjpe_mm"] == pytest.approx(summary["groups"]["all"]["g_mpjpe_mm"],
                                                    rel=1e-6)
     assert 0.0 < row["Eval/frames_tracked_pct"] <= 100.0
+
+
+def test_adaptive_sampling_follows_the_frame_zero_evaluation(g1_23, tmp_path):
+    """The paper judges motions by evaluation: a clip that falls from frame 0 gains
+    probability over one tracked to its end, whatever the training episodes say."""
+    from ams.evaluate.curve import FrameZeroEvaluator
+    from ams.learn.config import train_config
+    from ams.learn.train import Trainer
+    from ams.task.motions import clip_from_joints
+
+    stand = standing_reference(g1_23, 0.4)  # too short to fall in
+    stand.name = "stand"
+    frames = 100  # 2 s of the root gliding away at 1 m/s: no robot keeps within 0.5 m
+    root = g1_23.default_root_pos + np.outer(np.arange(frames) / 50.0, [1.0, 0.0, 0.0])
+    glide = clip_from_joints(g1_23, name="glide", fps=50.0, root_pos=root,
+                             root_quat=np.tile([1.0, 0.0, 0.0, 0.0], (frames, 1)),
+                             joint_pos=np.tile(g1_23.default_joint_pos, (frames, 1)))
+    cfg = train_config("ams", "laptop", **_teacher(max_iterations=1))
+    cfg.eval_interval = 1
+    trainer = Trainer(cfg, [stand, glide], tmp_path / "run")
+    assert trainer.train(evaluate=FrameZeroEvaluator(cfg.task, trainer.clips)) \
+        == "max_iterations"
+    row = json.loads((tmp_path / "run" / "sampling_history.jsonl").read_text().splitlines()[-1])
+    probs = dict(zip(row["motions"], row["probs"], strict=True))
+    assert row["iteration"] == 1 and probs["glide"] == pytest.approx(0.6, abs=1e-6)
+    assert probs["stand"] == pytest.approx(0.4, abs=1e-6)
 
 
 def _rows(run) -> list[dict]:

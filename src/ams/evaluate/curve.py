@@ -4,13 +4,15 @@ Training episodes start at random frames and end on training terminations, so th
 "success" says little about the metric users read (every clip from its first frame, to its
 last, under the 0.5 m rule). Every few iterations the loop hands its deterministic policy
 to this evaluator, which plays each training clip once from frame 0 exactly as `ams eval`
-does and returns a few scalars for TensorBoard and metrics.jsonl.
+does and returns a few scalars for TensorBoard and metrics.jsonl, and each clip's outcome
+for the paper's adaptive sampling ("failed motions during evaluation").
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 
@@ -22,6 +24,18 @@ from ams.task.config import TaskConfig
 ActFn = Callable[[dict[str, torch.Tensor]], torch.Tensor]
 
 
+@dataclass
+class FrameZeroResult:
+    """One evaluation: scalars to log and, per clip (in the evaluator's clip order), the
+    outcome adaptive sampling reads."""
+
+    logs: dict[str, float]
+    names: list[str]
+    failed: torch.Tensor  # (M,) bool: the 0.5 m rule fired before the clip's end
+    mean_error_m: torch.Tensor  # (M,) mean body position error up to the failure frame
+    max_error_m: torch.Tensor  # (M,) the worst frame's
+
+
 class FrameZeroEvaluator:
     """Success, g-MPJPE and the share of frames tracked, each clip from its first frame."""
 
@@ -30,7 +44,7 @@ class FrameZeroEvaluator:
         self.task = dataclasses.replace(task, compile=False)
         self.clips = clips
 
-    def __call__(self, act: ActFn) -> dict[str, float]:
+    def __call__(self, act: ActFn) -> FrameZeroResult:
         rollouts = run_rollouts(self.task, self.clips, ["train"] * len(self.clips),
                                 lambda obs, n: act)
         results = [evaluate_rollout(r) for r in rollouts]
@@ -42,4 +56,8 @@ class FrameZeroEvaluator:
         for rollout, result in zip(rollouts, results, strict=True):
             logs[f"EvalMotion/{result.name}_tracked_pct"] = (
                 100.0 * result.frames / max(len(rollout.body_pos), 1))
-        return logs
+        return FrameZeroResult(
+            logs=logs, names=[r.name for r in results],
+            failed=torch.tensor([not r.success for r in results]),
+            mean_error_m=torch.tensor([r.g_mpjpe_mm / 1000 for r in results]),
+            max_error_m=torch.tensor([r.max_deviation_m for r in results]))

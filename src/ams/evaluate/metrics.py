@@ -47,6 +47,7 @@ class RolloutMetrics:
     mpjpe_mm: float
     contact_mismatch_pct: float
     slippage_m_s: float
+    max_deviation_m: float = 0.0  # the worst frame's mean body error, up to the failure
     # Sums for frame-weighted aggregation.
     g_sum: float = 0.0
     l_sum: float = 0.0
@@ -75,6 +76,7 @@ def evaluate_rollout(r: Rollout, threshold: float = FAILURE_DEVIATION_M) -> Roll
         g_mpjpe_mm=float(error.mean() * 1000), mpjpe_mm=float(local.mean() * 1000),
         contact_mismatch_pct=float(mismatch.mean() * 100),
         slippage_m_s=slip_sum / samples if samples else 0.0,
+        max_deviation_m=float(deviation[:frames].max()) if frames else 0.0,
         g_sum=float(error.mean(axis=1).sum()), l_sum=float(local.mean(axis=1).sum()),
         mismatch_frames=int(mismatch.sum()), slip_sum=slip_sum, contact_samples=samples)
 

@@ -13,6 +13,15 @@ with r_poor = (e − τ_poor)/(e_max − τ_poor) and r_good = (τ_good − e)/(
 
 e_max, e_min the extremes among the successful motions of this evaluation. Then normalise,
 clamp to p_min = λ/N and renormalise. Motions not seen since the last update keep p_i.
+
+"Failed motions during evaluation": by default (``source="evaluation"``) the outcomes are
+the loop's frame-0 evaluation of every training clip (ams.evaluate.curve: the paper's
+0.5 m rule, the errors up to the failure frame), so the update runs once per evaluation.
+``source="episodes"`` judges motions by the training episodes that ended since the last
+update instead. Those start at random (failure-aware) frames and end on the training
+terminations, and in a 60-minute run they starved the clips that mattered: the six
+synthetic clips were "successful" from random starts, fell to p_min = 2.2 % each, and
+never got past their one-leg holds from frame 0, while two MoCap clips took 85 %.
 """
 
 from __future__ import annotations
@@ -20,6 +29,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+
+from ams.task.config import check_choice
 
 
 @dataclass
@@ -34,6 +45,13 @@ class AdaptiveSamplingConfig:
     w_max: float = 0.5
     min_prob_factor: float = 0.2  # λ: p_min = λ / N
     fail_rate: float = 0.5  # a motion failed when more than this share of its episodes did
+    source: str = "evaluation"  # or "episodes"; see the module's docstring
+
+    def __post_init__(self) -> None:
+        check_choice("adaptive_sampling.source", self.source, SOURCES)
+
+
+SOURCES = ("evaluation", "episodes")
 
 
 def adjustment(e: torch.Tensor, tau_poor: float, tau_good: float, e_max: float, e_min: float,

@@ -10,6 +10,7 @@ import os
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import torch
 from rsl_rl.algorithms import PPO
@@ -29,6 +30,9 @@ from ams.motion.library import Library
 from ams.robot import load_robot
 from ams.task.env import TrackingEnv
 from ams.task.mirror import augment
+
+if TYPE_CHECKING:  # the evaluator is handed in by the caller (cli, demo)
+    from ams.evaluate.curve import FrameZeroResult
 
 
 def load_library_clips(path: Path, splits: tuple[str, ...] = ("train",)) -> list[Clip]:
@@ -99,6 +103,7 @@ class Trainer:
         self.motion_names = self.env.bank.names
         self.update_threads = os.cpu_count() or 1
         self.best_score: tuple[float, float] | None = None  # of the best frame-0 evaluation
+        self.sampling_from_evaluation = False  # set by train(), which knows its evaluator
 
     def build_algorithm(self):
         return PPO.construct_algorithm(self.venv.get_observations(), self.venv,
@@ -174,14 +179,9 @@ class Trainer:
         logs: dict[str, float] = {}
         it = self.iteration
         sampling, shaping = self.cfg.adaptive_sampling, self.cfg.reward_shaping
-        if sampling and it % sampling.interval == 0:
+        if sampling and not self.sampling_from_evaluation and it % sampling.interval == 0:
             seen, failed, e_mean, e_max = self.outcomes.summary(sampling.fail_rate)
-            if seen.any():
-                self.env.adaptive.sampling_probs = update_probabilities(
-                    self.env.adaptive.sampling_probs, failed, e_mean, e_max, seen, sampling)
-                self.run.append_line("sampling_history.jsonl", {
-                    "iteration": it, "motions": self.motion_names,
-                    "probs": self.env.adaptive.sampling_probs.tolist()})
+            self._resample(failed, e_mean, e_max, seen)
             self.outcomes = MotionOutcomes(self.env.num_motions)
         if shaping and it % shaping.interval == 0:
             update_sigma(self.env.adaptive.sigma, self.sigma_defaults, self.errors, shaping)
@@ -196,6 +196,24 @@ class Trainer:
             logs[f"Sigma/{name}_mean"] = float(table.mean())
             logs[f"Sigma/{name}_min"] = float(table.min())
         return logs
+
+    def _resample(self, failed: torch.Tensor, e_mean: torch.Tensor, e_max: torch.Tensor,
+                  seen: torch.Tensor) -> None:
+        """The paper's probability update from one judgement of the motions."""
+        if not seen.any():
+            return
+        self.env.adaptive.sampling_probs = update_probabilities(
+            self.env.adaptive.sampling_probs, failed, e_mean, e_max, seen,
+            self.cfg.adaptive_sampling)
+        self.run.append_line("sampling_history.jsonl", {
+            "iteration": self.iteration, "motions": self.motion_names,
+            "probs": self.env.adaptive.sampling_probs.tolist()})
+
+    def _resample_from(self, result: FrameZeroResult) -> None:
+        """Adaptive sampling from a frame-0 evaluation, matched to the bank by name."""
+        index = [result.names.index(name) for name in self.motion_names]
+        self._resample(result.failed[index], result.mean_error_m[index],
+                       result.max_error_m[index], torch.ones(len(index), dtype=torch.bool))
 
     def _update(self) -> dict:
         """The PPO update on every core: the physics threads are idle meanwhile, and the
@@ -284,11 +302,16 @@ class Trainer:
         logs["Perf/steps_per_s"] = steps * self.env.num_envs / logs["Perf/iteration_s"]
         return logs
 
-    def train(self, progress=None, evaluate: Callable[[Callable], dict] | None = None) -> str:
+    def train(self, progress=None,
+              evaluate: Callable[[Callable], FrameZeroResult] | None = None) -> str:
         """Run until max_iterations or the time limit; Ctrl-C saves and stops cleanly.
         ``evaluate`` (ams.evaluate.curve) scores the deterministic policy from frame 0 of
         every clip each ``eval_interval`` iterations. Returns why it stopped."""
         cfg = self.cfg
+        # The paper judges motions by evaluation; without one, by the training episodes.
+        self.sampling_from_evaluation = bool(
+            cfg.adaptive_sampling and cfg.adaptive_sampling.source == "evaluation"
+            and evaluate and cfg.eval_interval)
         writer = SummaryWriter(str(self.run.tensorboard), purge_step=self.iteration)
         deadline = time.monotonic() + cfg.time_limit_min * 60 if cfg.time_limit_min else None
         reason = "max_iterations"
@@ -300,8 +323,11 @@ class Trainer:
                     break
                 logs = self.iterate()
                 if evaluate and cfg.eval_interval and self.iteration % cfg.eval_interval == 0:
-                    logs.update(evaluate(self.eval_policy()))
+                    result = evaluate(self.eval_policy())
+                    logs.update(result.logs)
                     self._keep_if_best(logs)
+                    if self.sampling_from_evaluation:
+                        self._resample_from(result)
                 for key, value in logs.items():
                     writer.add_scalar(key, value, self.iteration)
                 self.run.append_metrics({"iteration": self.iteration, **logs})
