@@ -251,6 +251,14 @@ def test_the_best_frame_zero_policy_is_kept_and_evaluated(library, tmp_path):
     metrics = json.loads((tmp_path / "ev" / "metrics.json").read_text())
     assert metrics["checkpoint"] == "best" and metrics["iteration"] == first_best
     assert metrics["groups"]["all"]["success_pct"] == best["success_pct"]
+    # A student distilled from the best teacher, not the last, and resumed from the same.
+    student = session.new_student(tmp_path / "run", tmp_path / "student",
+                                  teacher_checkpoint="best", **_teacher(max_iterations=1))
+    meta = RunDir(tmp_path / "student").read_config()
+    assert meta["teacher_iteration"] == first_best and meta["teacher_checkpoint"] == "best"
+    student.train()
+    resumed = session.resume(tmp_path / "student", max_iterations=2)
+    assert resumed.iteration == 1 and resumed.train() == "max_iterations"
 
 
 def test_eval_of_a_run_without_a_best_checkpoint_is_one_line(teacher_run, library, tmp_path):

@@ -107,6 +107,9 @@ def distill(
     = None,
     num_envs: EnvsOpt = None, max_iterations: IterOpt = None, time_limit: TimeOpt = None,
     seed: SeedOpt = None,
+    teacher_checkpoint: Annotated[str, typer.Option(
+        help="The teacher's latest, best (its best frame-0 evaluation) or N (iteration N's "
+             "periodic checkpoint).")] = "latest",
     resume: Annotated[Path | None, typer.Option("--resume", help="Continue this run.")] = None,
 ) -> None:
     """Distil a deployable student from a teacher by DAgger."""
@@ -115,7 +118,8 @@ def distill(
     def new():
         if teacher is None or out is None:
             raise AmsError("ams distill needs --teacher RUN and --out RUN2 (or --resume RUN2)")
-        return session.new_student(teacher, out, motions, num_envs=num_envs,
+        return session.new_student(teacher, out, motions, teacher_checkpoint,
+                                   num_envs=num_envs,
                                    max_iterations=max_iterations, time_limit_min=time_limit,
                                    seed=seed)
 

@@ -32,7 +32,9 @@ def new_teacher(preset: str, motions: Path, out: Path, budget: str = "laptop",
 
 
 def new_student(teacher_run: Path, out: Path, motions: Path | None = None,
-                **overrides) -> Distiller:
+                teacher_checkpoint: str = "latest", **overrides) -> Distiller:
+    """``teacher_checkpoint``: latest, best (the teacher's best frame-0 evaluation) or an
+    iteration with a periodic checkpoint; the student's resume uses the same file."""
     teacher = RunDir(teacher_run)
     meta = teacher.read_config()
     if meta.get("kind") != "teacher":
@@ -45,11 +47,14 @@ def new_student(teacher_run: Path, out: Path, motions: Path | None = None,
     cfg = dataclasses.replace(teacher_cfg, termination_curriculum=None, assist_curriculum=None,
                               task=dataclasses.replace(teacher_cfg.task, assist=None),
                               **{k: v for k, v in overrides.items() if v is not None})
-    state = teacher.load_checkpoint()
+    checkpoint = teacher.checkpoint_path(teacher_checkpoint)
+    state = teacher.load_checkpoint(checkpoint)
     student = Distiller(cfg, teacher_cfg, state, load_library_clips(motions), out)
     RunDir(out).write_config({"kind": "student", "motions": str(motions.resolve()),
                               "teacher_run": str(teacher_run.resolve()), "train": to_dict(cfg),
-                              "teacher_train": meta["train"]})
+                              "teacher_train": meta["train"],
+                              "teacher_checkpoint": teacher_checkpoint,
+                              "teacher_iteration": int(state["iteration"])})
     return student
 
 
@@ -65,8 +70,10 @@ def resume(run_path: Path, max_iterations: int | None = None,
     state = run.load_checkpoint() if run.has_checkpoint() else None
     if meta["kind"] == "student":
         teacher_cfg = config_from_run(meta, run_path, "teacher_train")
-        trainer: Trainer = Distiller(cfg, teacher_cfg, RunDir(meta["teacher_run"])
-                                     .load_checkpoint(), clips, run_path)
+        teacher = RunDir(meta["teacher_run"])
+        which = str(meta.get("teacher_checkpoint", "latest"))
+        trainer: Trainer = Distiller(cfg, teacher_cfg, teacher.load_checkpoint(
+            teacher.checkpoint_path(which)), clips, run_path)
     else:
         trainer = Trainer(cfg, clips, run_path)
     if state is not None:
