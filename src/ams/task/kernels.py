@@ -3,57 +3,31 @@
 Every call of a `torch.compile`d function first checks guards on everything it reads; a
 method reading `self.cfg.…`, `self.bank.…` and `self.info` paid ~0.2 ms of guard checks
 per call at laptop sizes, as much as the fused maths itself. These kernels read only their
-tensor arguments and the frozen :class:`StepSpec`, so guards stay few, and the eager and
-compiled paths run the very same code.
+arguments (tensors, the episode state, the adaptive state) and the frozen
+:class:`StepSpec`, so guards stay few, and the eager and compiled paths run the very same
+code. Nothing crosses this module's boundary as a positional tuple: each kernel takes and
+returns named structures (task/episode.py's :class:`EpisodeState` among them), and returns
+a new episode state rather than changing one.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
 from ams.robot.dynamics import GRAVITY
-from ams.sim.backend import SimState
 from ams.task import observations as obs
-from ams.task.config import RewardTerm, TaskConfig
+from ams.task.adaptive import AdaptiveState
 from ams.task.context import StepContext, relative_reference
-from ams.task.motions import MotionBank
-from ams.task.rewards import PENALTIES, TRACKING
+from ams.task.episode import EpisodeState
+from ams.task.rewards import REWARD_TERMS
 from ams.task.rotations import quat_to_matrix, rotate, rotate_inverse, rotation_vector
+from ams.task.spec import StepSpec
 from ams.task.terminations import terminations
 
 ASSIST_GYRATION_M = 0.1  # nominal radius of gyration that turns rotation gains into torque
-
-
-@dataclass(frozen=True, eq=False)
-class StepSpec:
-    """What a step's maths needs besides the changing tensors; built once per env."""
-
-    cfg: TaskConfig
-    bank: MotionBank
-    state_from: Callable[[tuple[torch.Tensor, ...]], SimState]  # the backend's buffer view
-    body_index: torch.Tensor  # tracked bodies among all bodies
-    anchor: int
-    feet: tuple[int, ...]
-    foot_sites_local: torch.Tensor
-    sole_centre_local: torch.Tensor  # (3,) sole centre in the foot body frame
-    sole_half: torch.Tensor  # (2,)
-    end_effectors: tuple[int, ...]
-    default_joint_pos: torch.Tensor
-    action_scale: torch.Tensor
-    joint_limits: torch.Tensor
-    soft_limits: torch.Tensor
-    weight_n: float
-    step_dt: float
-    max_episode_steps: int
-    terms: tuple[RewardTerm, ...]
-    groups: dict[str, torch.Tensor]  # group averaging weights (G, Bt)
-    shares: dict[str, torch.Tensor]  # each tracking term's per-group share of its reward
-    future_steps: torch.Tensor
-    delayed: bool  # an action queue longer than one step
-    randomized: bool
 
 
 @dataclass
@@ -71,13 +45,43 @@ class Evaluation:
     term_means: torch.Tensor  # (T,) each term's mean over environments, in `terms` order
     errors_packed: torch.Tensor  # (N, ΣG) the `errors` side by side, for cheap logging
     finished: torch.Tensor  # (N, 6) motion, failed, error sum, error max, steps, last frame
-    restarted: tuple[torch.Tensor, ...]  # `restart` of the done rows
-    episode_step: torch.Tensor  # after the step, 0 where reset
+    restart: Restart  # the done rows restarted (the others as the step left them)
 
 
-def context(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor,
-            frame: torch.Tensor, actions: torch.Tensor, last_actions: torch.Tensor
+@dataclass
+class Restart:
+    """Reference state initialisation of some rows: their simulator state and the episode."""
+
+    qpos: torch.Tensor  # (N, nq) float64, MuJoCo's order; only the restarted rows matter
+    qvel: torch.Tensor  # (N, nv)
+    episode: EpisodeState  # every row: restarted ones fresh, the others unchanged
+
+
+@dataclass
+class Commanded:
+    """One step's actions turned into PD targets."""
+
+    targets: torch.Tensor  # (N, J)
+    episode: EpisodeState  # with the clipped actions and the new action queue
+
+
+@dataclass
+class Rewards:
+    total: torch.Tensor  # (N,)
+    terms: dict[str, torch.Tensor]  # weighted, per env
+    errors: dict[str, torch.Tensor]  # tracking term → (N, G) errors
+
+
+@dataclass
+class Observed:
+    observations: dict[str, torch.Tensor]  # "teacher", "student"
+    history: torch.Tensor  # the new proprioceptive history
+
+
+def context(spec: StepSpec, raw: tuple[torch.Tensor, ...], episode: EpisodeState
             ) -> StepContext:
+    """The robot and its reference at the episode's current frame."""
+    motion, frame = episode.motion, episode.frame
     state = spec.state_from(raw)
     ref = spec.bank.frame(motion, frame)
     b = spec.body_index
@@ -96,7 +100,7 @@ def context(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor,
         sole_pos=state.body_pos_w[:, feet] + rotate(foot_rot, spec.sole_centre_local),
         sole_half=spec.sole_half,
         foot_contact=state.contact_force[:, feet] > spec.cfg.observations.contact_threshold_n,
-        actions=actions, last_actions=last_actions,
+        actions=episode.actions, last_actions=episode.last_actions,
         is_synthetic=spec.bank.is_synthetic[motion],
         body_deviation=(body_pos - ref.body_pos_w).norm(dim=-1).mean(-1),
     )
@@ -111,33 +115,40 @@ def action_base(spec: StepSpec, motion: torch.Tensor, frame: torch.Tensor) -> to
         return spec.default_joint_pos.expand(motion.shape[0], -1)
     i = spec.bank.flat_index(motion, frame + 1)
     if mode == "feedforward":
-        return spec.bank.joint_pos[i] + spec.bank.feedforward[i]
+        feedforward = spec.bank.feedforward
+        assert feedforward is not None  # the bank computes it for this mode
+        return spec.bank.joint_pos[i] + feedforward[i]
     return spec.bank.joint_pos[i]
 
 
-def joint_targets(spec: StepSpec, actions: torch.Tensor, queue: torch.Tensor,
-                  delay: torch.Tensor, joint_offset: torch.Tensor, motion: torch.Tensor,
-                  frame: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Actions → PD targets through the per-env action delay and calibration offset;
-    returns (targets, the clipped actions, the new action queue)."""
+def joint_targets(spec: StepSpec, actions: torch.Tensor, episode: EpisodeState,
+                  delay: torch.Tensor, joint_offset: torch.Tensor) -> Commanded:
+    """Actions → PD targets through the per-env action delay and calibration offset; the
+    clipped actions become the episode's last ones."""
     clip = spec.cfg.command.action_clip
     actions = actions.float().clamp(-clip, clip)
-    queue = torch.cat([actions[None], queue[:-1]])
+    queue = torch.cat([actions[None], episode.action_queue[:-1]])
     applied = queue[delay, torch.arange(actions.shape[0])] if spec.delayed else actions
-    base = action_base(spec, motion, frame)
+    base = action_base(spec, episode.motion, episode.frame)
     if spec.randomized:
         base = base + joint_offset
-    return base + spec.action_scale * applied, actions, queue
+    return Commanded(
+        targets=base + spec.action_scale * applied,
+        episode=EpisodeState(
+            motion=episode.motion, frame=episode.frame, episode_step=episode.episode_step,
+            actions=actions, last_actions=episode.actions, action_queue=queue,
+            history=episode.history, error_sum=episode.error_sum,
+            error_max=episode.error_max))
 
 
-def assist_wrench(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor,
-                  frame: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+def assist_wrench(spec: StepSpec, raw: tuple[torch.Tensor, ...], episode: EpisodeState,
+                  scale: torch.Tensor) -> torch.Tensor:
     """(N, 6) world force and torque on the pelvis pulling it towards the reference root
     of the frame this step moves to, times ``scale`` (the assist curriculum)."""
     cfg = spec.cfg.assist
     assert cfg is not None
     state = spec.state_from(raw)
-    i = spec.bank.flat_index(motion, frame + 1)
+    i = spec.bank.flat_index(episode.motion, episode.frame + 1)
     bank = spec.bank
     mass = spec.weight_n / GRAVITY
     inertia = mass * ASSIST_GYRATION_M ** 2
@@ -152,36 +163,36 @@ def assist_wrench(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.T
 
 
 def rewards(spec: StepSpec, ctx: StepContext, terminated: torch.Tensor,
-            sigma: dict[str, torch.Tensor], motion: torch.Tensor
-            ) -> tuple[torch.Tensor, dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+            sigma: dict[str, torch.Tensor], motion: torch.Tensor) -> Rewards:
     """The preset's weighted terms, their sum and each tracking term's (N, G) errors."""
     n = motion.shape[0]
     prior_mask = ctx.is_synthetic.float() if spec.cfg.balance_scope == "synthetic" \
         else torch.ones(n)
-    extra = {"soft_limits": spec.soft_limits, "terminated": terminated,
+    extra: dict[str, Any] = {"soft_limits": spec.soft_limits, "terminated": terminated,
              "contact_threshold": spec.cfg.observations.contact_threshold_n}
     total = torch.zeros(n)
     terms, errors = {}, {}
     for term in spec.terms:
+        fn = REWARD_TERMS[term.name].fn
         if term.sigma is not None:
-            err = TRACKING[term.name](ctx, spec.groups)
+            err = fn(ctx, spec.groups)
             value = (spec.shares[term.name] * torch.exp(-err / sigma[term.name][motion])).sum(-1)
             errors[term.name] = err
         else:
-            value = PENALTIES[term.name](ctx, extra)
+            value = fn(ctx, extra)
         if term.prior:
             value = value * prior_mask
         weighted = term.weight * spec.step_dt * value
         terms[term.name] = weighted
         total = total + weighted
-    return total, terms, errors
+    return Rewards(total=total, terms=terms, errors=errors)
 
 
-def observations(spec: StepSpec, ctx: StepContext, motion: torch.Tensor, frame: torch.Tensor,
-                 history: torch.Tensor, fresh: torch.Tensor, randomization: torch.Tensor
-                 ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+def observations(spec: StepSpec, ctx: StepContext, episode: EpisodeState,
+                 fresh: torch.Tensor, randomization: torch.Tensor) -> Observed:
     """Teacher and student observations and the new history: rolled by one step, or, where
     ``fresh`` (a new episode), the first proprioception repeated."""
+    motion, frame, history = episode.motion, episode.frame, episode.history
     prop = obs.proprioception(ctx, spec.default_joint_pos)
     rolled = torch.cat([history[:, 1:], prop[:, None]], dim=1)
     history = torch.where(fresh[:, None, None], prop[:, None].expand_as(rolled), rolled)
@@ -193,73 +204,65 @@ def observations(spec: StepSpec, ctx: StepContext, motion: torch.Tensor, frame: 
         randomization, spec.weight_n)
     student = torch.cat([history.reshape(history.shape[0], -1), obs.reference_relative(ctx)],
                         dim=-1)
-    return {"teacher": teacher, "student": student}, history
+    return Observed(observations={"teacher": teacher, "student": student}, history=history)
 
 
-def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor,
-             frame: torch.Tensor, episode_step: torch.Tensor, actions: torch.Tensor,
-             last_actions: torch.Tensor, queue: torch.Tensor, sigma: dict[str, torch.Tensor],
-             termination_scale: torch.Tensor, error_sum: torch.Tensor,
-             error_max: torch.Tensor, proposal: torch.Tensor, start_probs: torch.Tensor,
-             start_bin_frames: int, draws: torch.Tensor, keep_context: bool = False
-             ) -> Evaluation:
-    """One step after the physics, ``frame`` and ``episode_step`` being those it started
-    from: context, terminations, timeouts, rewards, the finished episodes' statistics, and
-    the restart of the finished environments (reference state initialisation on motion
-    ``proposal`` at a frame drawn by the start bins ``start_probs``, from ``draws``
-    (N, 4 + J) uniform in [0, 1)). Every row
-    is computed at fixed shapes; the caller resets the done rows in the simulator.
-    Observations come after that (`observe`): with ~1 s episodes most steps reset some
-    environment, and observing before the resets would be done twice."""
-    frame, episode_step = frame + 1, episode_step + 1
-    ctx = context(spec, raw, motion, frame, actions, last_actions)
+def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], episode: EpisodeState,
+             adaptive: AdaptiveState, proposal: torch.Tensor, draws: torch.Tensor,
+             keep_context: bool = False) -> Evaluation:
+    """One step after the physics, ``episode`` being the state it started from: context,
+    terminations, timeouts, rewards, the finished episodes' statistics, and the restart of
+    the finished environments (reference state initialisation on motion ``proposal`` at a
+    frame drawn by the adaptive start bins, from ``draws`` (N, 4 + J) uniform in [0, 1)).
+    Every row is computed at fixed shapes; the caller resets the done rows in the
+    simulator. Observations come after that (`observe`): with ~1 s episodes most steps
+    reset some environment, and observing before the resets would be done twice."""
+    frame, episode_step = episode.frame + 1, episode.episode_step + 1
+    motion = episode.motion
+    advanced = EpisodeState(
+        motion=motion, frame=frame, episode_step=episode_step, actions=episode.actions,
+        last_actions=episode.last_actions, action_queue=episode.action_queue,
+        history=episode.history, error_sum=episode.error_sum, error_max=episode.error_max)
+    ctx = context(spec, raw, advanced)
     rules = terminations(ctx, spec.cfg.terminations, list(spec.end_effectors),
-                         termination_scale)
+                         adaptive.termination_scale)
     terminated = torch.stack(list(rules.values())).any(0)
     time_out = (frame >= spec.bank.lengths[motion] - 1) | (episode_step >= spec.max_episode_steps)
     dones = terminated | time_out
-    total, terms, errors = rewards(spec, ctx, terminated, sigma, motion)
-    error_sum = error_sum + ctx.body_deviation
-    error_max = torch.maximum(error_max, ctx.body_deviation)
-    finished = torch.stack([motion.float(), terminated.float(), error_sum, error_max,
-                            episode_step.float(), frame.float()], dim=1)
-    start = spec.bank.start_frame(proposal, draws[:, 0], draws[:, 1], start_probs,
-                                  start_bin_frames)
-    restarted = restart(spec, dones, proposal, start,
-                        draws[:, 2:], motion, frame, actions, last_actions, queue, error_sum,
-                        error_max)
+    scored = rewards(spec, ctx, terminated, adaptive.sigma, motion)
+    advanced.error_sum = episode.error_sum + ctx.body_deviation
+    advanced.error_max = torch.maximum(episode.error_max, ctx.body_deviation)
+    finished = torch.stack([motion.float(), terminated.float(), advanced.error_sum,
+                            advanced.error_max, episode_step.float(), frame.float()], dim=1)
+    start = spec.bank.start_frame(proposal, draws[:, 0], draws[:, 1], adaptive.start_probs,
+                                  adaptive.start_bin_frames)
+    restarted = restart(spec, dones, proposal, start, draws[:, 2:], advanced)
+    restarted.episode.episode_step = torch.where(dones, torch.zeros_like(episode_step),
+                                                 episode_step)
     return Evaluation(
-        context=ctx if keep_context else None, rewards=total, terms=terms, errors=errors,
-        rules=rules, terminated=terminated, time_out=time_out & ~terminated, dones=dones,
-        term_means=torch.stack([value.mean() for value in terms.values()]),
-        errors_packed=torch.cat([*errors.values(), total.new_zeros(total.shape[0], 0)], dim=1),
-        finished=finished,
-        restarted=restarted,
-        episode_step=torch.where(dones, torch.zeros_like(episode_step), episode_step))
+        context=ctx if keep_context else None, rewards=scored.total, terms=scored.terms,
+        errors=scored.errors, rules=rules, terminated=terminated,
+        time_out=time_out & ~terminated, dones=dones,
+        term_means=torch.stack([value.mean() for value in scored.terms.values()]),
+        errors_packed=torch.cat([*scored.errors.values(),
+                                 scored.total.new_zeros(scored.total.shape[0], 0)], dim=1),
+        finished=finished, restart=restarted)
 
 
-def observe(spec: StepSpec, raw: tuple[torch.Tensor, ...], motion: torch.Tensor,
-            frame: torch.Tensor, actions: torch.Tensor, last_actions: torch.Tensor,
-            history: torch.Tensor, fresh: torch.Tensor, randomization: torch.Tensor
-            ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+def observe(spec: StepSpec, raw: tuple[torch.Tensor, ...], episode: EpisodeState,
+            fresh: torch.Tensor, randomization: torch.Tensor) -> Observed:
     """Observations of the current state and the new history (``fresh`` marks the
     environments that have just been reset)."""
-    ctx = context(spec, raw, motion, frame, actions, last_actions)
-    return observations(spec, ctx, motion, frame, history, fresh, randomization)
+    return observations(spec, context(spec, raw, episode), episode, fresh, randomization)
 
 
 def restart(spec: StepSpec, fresh: torch.Tensor, new_motion: torch.Tensor,
-            new_frame: torch.Tensor, uniform: torch.Tensor, motion: torch.Tensor,
-            frame: torch.Tensor, actions: torch.Tensor, last_actions: torch.Tensor,
-            queue: torch.Tensor, error_sum: torch.Tensor, error_max: torch.Tensor
-            ) -> tuple[torch.Tensor, ...]:
+            new_frame: torch.Tensor, uniform: torch.Tensor, episode: EpisodeState) -> Restart:
     """Reference state initialisation of the ``fresh`` environments: the reference's root
     and joints at (new_motion, new_frame), with noise from ``uniform`` draws in [0, 1)
     mapped to [-1, 1] and scaled by the config on root xy (columns 0-1) and joints (the
-    rest), and their episode buffers
-    cleared. Returns (qpos, qvel) for every row (float64, MuJoCo's order; the caller passes
-    on the fresh rows) and the updated motion, frame, actions, last actions, action queue
-    and error statistics."""
+    rest), and their episode buffers cleared (actions, queue, error statistics; the step
+    counter and the history are the caller's: `evaluate` and `observe` set them)."""
     cmd = spec.cfg.command
     bank = spec.bank
     noise = 2 * uniform - 1
@@ -274,7 +277,11 @@ def restart(spec: StepSpec, fresh: torch.Tensor, new_motion: torch.Tensor,
     ang_local = rotate_inverse(quat_to_matrix(root_quat), bank.root_ang_vel_w[i])
     qvel = torch.cat([bank.root_lin_vel_w[i], ang_local, bank.joint_vel[i]], dim=1).double()
     keep = (~fresh).float()
-    return (qpos, qvel, torch.where(fresh, new_motion, motion),
-            torch.where(fresh, new_frame, frame), actions * keep[:, None],
-            last_actions * keep[:, None], queue * keep[None, :, None], error_sum * keep,
-            error_max * keep)
+    return Restart(qpos=qpos, qvel=qvel, episode=EpisodeState(
+        motion=torch.where(fresh, new_motion, episode.motion),
+        frame=torch.where(fresh, new_frame, episode.frame),
+        episode_step=episode.episode_step, actions=episode.actions * keep[:, None],
+        last_actions=episode.last_actions * keep[:, None],
+        action_queue=episode.action_queue * keep[None, :, None],
+        history=episode.history, error_sum=episode.error_sum * keep,
+        error_max=episode.error_max * keep))

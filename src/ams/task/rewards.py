@@ -32,6 +32,8 @@ distance function (ams.robot.support) serves the reward and the offline checks.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 import torch
 
@@ -47,7 +49,7 @@ def _grouped(per_body: torch.Tensor, groups: torch.Tensor) -> torch.Tensor:
 
 
 ErrorFn = Callable[[StepContext, dict[str, torch.Tensor]], torch.Tensor]
-PenaltyFn = Callable[[StepContext, dict[str, torch.Tensor]], torch.Tensor]
+PenaltyFn = Callable[[StepContext, dict[str, Any]], torch.Tensor]  # tensors and numbers
 
 
 def anchor_pos(ctx: StepContext, groups: dict) -> torch.Tensor:
@@ -140,21 +142,37 @@ def termination(ctx: StepContext, extra: dict) -> torch.Tensor:
     return extra["terminated"].float()
 
 
-TRACKING: dict[str, ErrorFn] = {
-    "anchor_pos": anchor_pos, "anchor_ori": anchor_ori, "body_pos": body_pos,
-    "body_pos_lower": body_pos_lower, "body_pos_upper": body_pos_upper, "body_ori": body_ori,
-    "body_lin_vel": body_lin_vel, "body_ang_vel": body_ang_vel, "joint_pos": joint_pos,
-    "joint_vel": joint_vel, "com_support": com_support, "com_alignment": com_alignment,
-}
-PENALTIES: dict[str, PenaltyFn] = {
-    "contact_consistency": contact_consistency, "action_rate": action_rate,
-    "joint_limit": joint_limit, "undesired_contacts": undesired_contacts,
-    "slippage": slippage, "termination": termination,
-}
-# Which group mask a tracking term's error is split by (its σ table has that many columns).
-TERM_GROUPS: dict[str, str] = {
-    "body_pos": "body", "body_ori": "body", "body_lin_vel": "body", "body_ang_vel": "body",
-    "body_pos_lower": "lower", "body_pos_upper": "upper",
+@dataclass(frozen=True)
+class TermFunction:
+    """A reward term's one declaration: its function, whether it is a tracking term
+    (an error fed through exp(−err/σ), with a σ table adapted per motion) or a penalty, and
+    the body-part group its error is split by (the σ table has one column per group)."""
+
+    fn: ErrorFn | PenaltyFn
+    tracking: bool
+    group: str = "one"  # ams.task.env's masks: "one", "body" (lower, upper), "lower", "upper"
+
+
+def _tracking(fn: ErrorFn, group: str = "one") -> TermFunction:
+    return TermFunction(fn, tracking=True, group=group)
+
+
+def _penalty(fn: PenaltyFn) -> TermFunction:
+    return TermFunction(fn, tracking=False)
+
+
+REWARD_TERMS: dict[str, TermFunction] = {
+    "anchor_pos": _tracking(anchor_pos), "anchor_ori": _tracking(anchor_ori),
+    "body_pos": _tracking(body_pos, "body"), "body_ori": _tracking(body_ori, "body"),
+    "body_pos_lower": _tracking(body_pos_lower, "lower"),
+    "body_pos_upper": _tracking(body_pos_upper, "upper"),
+    "body_lin_vel": _tracking(body_lin_vel, "body"),
+    "body_ang_vel": _tracking(body_ang_vel, "body"),
+    "joint_pos": _tracking(joint_pos), "joint_vel": _tracking(joint_vel),
+    "com_support": _tracking(com_support), "com_alignment": _tracking(com_alignment),
+    "contact_consistency": _penalty(contact_consistency), "action_rate": _penalty(action_rate),
+    "joint_limit": _penalty(joint_limit), "undesired_contacts": _penalty(undesired_contacts),
+    "slippage": _penalty(slippage), "termination": _penalty(termination),
 }
 
 
@@ -164,8 +182,8 @@ def check_terms(terms) -> None:
     from ams.task.config import check_choice
 
     for term in terms:
-        check_choice("reward term", term.name, (*TRACKING, *PENALTIES))
-        if (term.name in TRACKING) != (term.sigma is not None):
+        check_choice("reward term", term.name, tuple(REWARD_TERMS))
+        tracking = REWARD_TERMS[term.name].tracking
+        if tracking != (term.sigma is not None):
             raise AmsError(f"reward term {term.name}: " + (
-                "a tracking term needs a sigma" if term.name in TRACKING
-                else "a penalty takes no sigma"))
+                "a tracking term needs a sigma" if tracking else "a penalty takes no sigma"))
