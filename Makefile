@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 AMS := $(VENV)/bin/ams
 PIP := $(PY) -m pip --disable-pip-version-check -q
 
-.PHONY: setup dev browser demo test test-fast lint clean
+.PHONY: setup dev browser demo test test-fast lint typecheck clean
 
 # Build .venv with the project (torch first: the CPU build 2.13.0 that pip finds on this disk).
 setup: $(VENV)/.setup-done
@@ -38,7 +38,10 @@ demo: setup
 lint: dev
 	$(VENV)/bin/ruff check src tests
 
-test: dev browser lint
+typecheck: dev
+	$(VENV)/bin/mypy
+
+test: dev browser lint typecheck
 	$(VENV)/bin/pytest
 
 # The inner loop: everything but the tests marked slow (about two minutes on two cores).
@@ -46,4 +49,4 @@ test-fast: dev lint
 	$(VENV)/bin/pytest -m "not slow"
 
 clean:
-	rm -rf $(VENV) demo .pytest_cache .ruff_cache
+	rm -rf $(VENV) demo .pytest_cache .ruff_cache .mypy_cache

@@ -99,3 +99,23 @@ def test_sigma_moves_by_ema_per_motion_within_bounds():
         table.add(torch.tensor([0]), {"body_pos": torch.zeros(1, 2)})
         update_sigma(sigma, {"body_pos": 0.09}, table, cfg)
     assert sigma["body_pos"][0].tolist() == pytest.approx([0.009, 0.009])  # floor 0.1 × 0.09
+
+
+def test_every_table_row_is_a_preset_the_cli_offers_and_the_table_names():
+    """Table I's rows have one registry; the CLI's help (kept free of torch imports for
+    start-up speed) and the table's labels must name exactly its rows."""
+    import typing
+
+    from ams.cli import learn as cli_learn
+    from ams.evaluate.table import ROW_NAMES
+    from ams.learn.config import TRAIN_PRESETS, train_config
+
+    hint = typing.get_type_hints(cli_learn.train, include_extras=True)["preset"]
+    offered = str(hint.__metadata__[0].help)
+    assert [n.strip() for n in offered.split(",")] == list(TRAIN_PRESETS)
+    assert ROW_NAMES.keys() == TRAIN_PRESETS.keys()
+    for name, row in TRAIN_PRESETS.items():
+        cfg = train_config(name, compile=False)
+        assert (cfg.adaptive_sampling is not None) == row.adaptive_sampling
+        assert (cfg.reward_shaping is not None) == row.reward_shaping
+        assert cfg.task.preset == row.task

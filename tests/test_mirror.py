@@ -71,7 +71,7 @@ def test_observations_of_the_mirrored_clip_are_the_mirrored_observations(g1_23: 
     driven by mirrored actions: each observation group of the second is the mirror of the
     first's (exactly at the start, within the physics' own asymmetry after steps)."""
     clip = lopsided_clip(g1_23)
-    cfg = task_preset("ams", compile=False)
+    cfg = task_preset("ams")
     cfg.command = dataclasses.replace(cfg.command, init_joint_noise=0.0, init_root_noise=0.0)
     env = TrackingEnv(cfg, g1_23, [clip, mirror_clip(clip, g1_23)], num_envs=2, seed=0)
     mirror = TaskMirror(g1_23, env.bodies, len(cfg.command.future_steps),

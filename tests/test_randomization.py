@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from ams.task.config import RandomizationConfig, task_preset
+from ams.task.config import RandomizationConfig, Runtime, task_preset
 from ams.task.env import TrackingEnv
 from ams.task.motions import standing_reference
 from ams.task.randomization import NUM_OBSERVED
@@ -27,11 +27,11 @@ def stand(g1_23):
 
 def _env(robot, clip, randomization, num_envs=2, action_offset="default", seed=0):
     cfg = task_preset("ams")
-    cfg.threads = 1
     cfg.randomization = randomization
     cfg.command = dataclasses.replace(cfg.command, action_offset=action_offset,
                                       init_joint_noise=0.0, init_root_noise=0.0)
-    return TrackingEnv(cfg, robot, [clip], num_envs=num_envs, seed=seed)
+    return TrackingEnv(cfg, robot, [clip], num_envs=num_envs, seed=seed,
+                       runtime=Runtime(threads=1))
 
 
 def test_episode_parameters_reach_the_models_the_actuators_and_the_teacher(g1_23, stand):
@@ -67,7 +67,7 @@ def test_a_heavier_link_weighs_more_on_the_feet(g1_23, stand):
         env.reset_to(ids, torch.zeros_like(ids), torch.zeros_like(ids))
         for _ in range(25):  # settle for half a second
             env.step(torch.zeros(2, g1_23.num_dof))
-        forces.append(env.backend.state.contact_force[:, env.feet].sum(-1))
+        forces.append(env.backend.state.contact_force[:, list(env.spec.feet)].sum(-1))
     ratio = forces[1] / forces[0]
     torch.testing.assert_close(ratio, torch.full((2,), 1.5), atol=0.1, rtol=0)
 

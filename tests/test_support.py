@@ -131,7 +131,7 @@ def test_the_com_support_reward_measures_the_same_distance(g1_23) -> None:
         env.step(torch.zeros(4, env.num_actions))
         ctx = env.context()
         state = ctx.state
-        err = com_support(ctx, env.groups)[:, 0].numpy()
+        err = com_support(ctx, env.spec.groups)[:, 0].numpy()
         feet = [g1_23.body_index(b) for b in g1_23.foot_bodies]
         d = support_distance(g1_23, state.com_w[:, :2].numpy(),
                              state.body_pos_w[:, feet].numpy(),

@@ -168,7 +168,7 @@ def test_joint_limits_and_library_format(generator: Generator,
     low, high = generator.robot.soft_joint_limits.T
     assert np.all(low > generator.robot.joint_limits[:, 0])
     env = TrackingEnv(task_preset("ams"), generator.robot, [accepted[0].clip], 1)
-    np.testing.assert_allclose(env.soft_limits.numpy(), generator.robot.soft_joint_limits,
+    np.testing.assert_allclose(env.spec.soft_limits.numpy(), generator.robot.soft_joint_limits,
                                atol=1e-6)  # the penalty's range is this range
     env.close()
     for outcome in accepted:

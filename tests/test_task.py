@@ -9,17 +9,17 @@ import pytest
 import torch
 
 from ams.motion.clip import clip_from_joints
-from ams.task.config import task_preset
+from ams.task.config import Runtime, task_preset
 from ams.task.env import TrackingEnv
 from ams.task.motions import standing_reference
 
 EXACT = dict(init_joint_noise=0.0, init_root_noise=0.0)
+ONE_THREAD = Runtime(threads=1)  # these small environments run fastest on one
 
 
 def _preset(name="ams", **command):
     cfg = task_preset(name)
     cfg.command = dataclasses.replace(cfg.command, **EXACT, **command)
-    cfg.threads = 1
     return cfg
 
 
@@ -52,10 +52,10 @@ def _perturbed_env(env, joint_delta=0.0, root_delta=(0, 0, 0), yaw=0.0, pitch=0.
 
 
 def test_every_tracking_term_peaks_at_the_reference_and_falls_with_error(g1_23, stand):
-    env = TrackingEnv(_preset(), g1_23, [_synthetic(stand)], num_envs=1)
+    env = TrackingEnv(_preset(), g1_23, [_synthetic(stand)], num_envs=1, runtime=ONE_THREAD)
     terminated = torch.zeros(1, dtype=torch.bool)
     env.reward(_perturbed_env(env), terminated)
-    exact = {k: float(v) / (env.step_dt * t.weight) for t in env.terms
+    exact = {k: float(v) / (env.step_dt * t.weight) for t in env.spec.terms
              for k, v in env.info.terms.items() if k == t.name}
     for name in ("anchor_pos", "anchor_ori", "body_pos", "body_ori", "body_lin_vel",
                  "body_ang_vel", "joint_pos", "com_support", "com_alignment"):
@@ -81,12 +81,12 @@ def test_every_tracking_term_peaks_at_the_reference_and_falls_with_error(g1_23, 
                       for k, v in change.items()}
             env.reward(_perturbed_env(env, **scaled), terminated)
             values.append(float(env.info.terms[name]))
-        top = exact[name] * env.step_dt * next(t.weight for t in env.terms if t.name == name)
+        top = exact[name] * env.step_dt * next(t.weight for t in env.spec.terms if t.name == name)
         assert top > values[0] > values[1] >= 0.0, (name, top, values)
 
 
 def test_penalties_are_zero_at_rest_and_grow_with_their_cause(g1_23, stand):
-    env = TrackingEnv(_preset(), g1_23, [stand], num_envs=1)
+    env = TrackingEnv(_preset(), g1_23, [stand], num_envs=1, runtime=ONE_THREAD)
     ctx = _perturbed_env(env)
     env.reward(ctx, torch.zeros(1, dtype=torch.bool))
     for name in ("action_rate", "joint_limit", "undesired_contacts", "termination"):
@@ -107,7 +107,8 @@ def test_penalties_are_zero_at_rest_and_grow_with_their_cause(g1_23, stand):
 ])
 def test_balance_priors_switch_by_clip_source(g1_23, stand, preset, mocap_prior,
                                               synthetic_prior):
-    env = TrackingEnv(_preset(preset), g1_23, [stand, _synthetic(stand)], num_envs=2)
+    env = TrackingEnv(_preset(preset), g1_23, [stand, _synthetic(stand)], num_envs=2,
+                      runtime=ONE_THREAD)
     ids = torch.arange(2)
     env.reset_to(ids, torch.tensor([0, 1]), torch.tensor([5, 5]))
     for _ in range(3):  # settle the feet onto the floor (the keyframe hovers 1.5 mm above)
@@ -122,7 +123,7 @@ def test_balance_priors_switch_by_clip_source(g1_23, stand, preset, mocap_prior,
 
 
 def test_a_pushed_over_robot_terminates(g1_23, stand):
-    env = TrackingEnv(_preset(), g1_23, [stand], num_envs=2)
+    env = TrackingEnv(_preset(), g1_23, [stand], num_envs=2, runtime=ONE_THREAD)
     zeros = torch.zeros(2, dtype=torch.long)
     env.reset_to(torch.arange(2), zeros, zeros)
     env.backend.add_root_velocity(np.array([0]), np.array([[0.0, 4.0, 0.0, 6.0, 0.0, 0.0]]))
@@ -141,7 +142,7 @@ def test_a_finished_episode_restarts_with_a_fresh_history(g1_23, stand):
     """The observation returned with done is the new episode's first one: a clip frame to
     track from, step 0, and a student history of that first proprioception repeated."""
     cfg = _preset()
-    env = TrackingEnv(cfg, g1_23, [stand], num_envs=2)
+    env = TrackingEnv(cfg, g1_23, [stand], num_envs=2, runtime=ONE_THREAD)
     zeros = torch.zeros(2, dtype=torch.long)
     env.reset_to(torch.arange(2), zeros, zeros)
     env.backend.add_root_velocity(np.array([0]), np.array([[0.0, 4.0, 0.0, 6.0, 0.0, 0.0]]))
@@ -164,26 +165,26 @@ def test_a_finished_episode_restarts_with_a_fresh_history(g1_23, stand):
 def test_termination_scale_widens_the_tracking_rules_but_not_the_fall(g1_23, stand):
     from ams.task.terminations import terminations
 
-    env = TrackingEnv(_preset(), g1_23, [stand], num_envs=1)
+    env = TrackingEnv(_preset(), g1_23, [stand], num_envs=1, runtime=ONE_THREAD)
     ctx = env.context()
     lifted = ctx.body_pos + torch.tensor([0.0, 0.0, 0.3])  # every tracked body 0.3 m high
     ctx = dataclasses.replace(ctx, body_pos=lifted,
                               body_deviation=(lifted - ctx.ref.body_pos_w).norm(dim=-1).mean(-1))
     rules = env.cfg.terminations
-    strict = terminations(ctx, rules, env.end_effectors)
-    lenient = terminations(ctx, rules, env.end_effectors, scale=torch.tensor(2.0))
+    strict = terminations(ctx, rules, env.spec.end_effectors)
+    lenient = terminations(ctx, rules, env.spec.end_effectors, scale=torch.tensor(2.0))
     assert strict["anchor_height"] and strict["end_effector_height"]
     assert not lenient["anchor_height"] and not lenient["end_effector_height"]
     low = dataclasses.replace(ctx, state=dataclasses.replace(
         ctx.state, body_pos_w=ctx.state.body_pos_w * torch.tensor([1.0, 1.0, 0.1])))
-    assert terminations(low, rules, env.end_effectors, scale=torch.tensor(2.0))["fall"]
+    assert terminations(low, rules, env.spec.end_effectors, scale=torch.tensor(2.0))["fall"]
 
 
 @pytest.mark.parametrize("history, future", [(5, (1, 2, 4, 8)), (2, (1,))])
 def test_observation_sizes_match_the_config(g1_23, stand, history, future):
     cfg = _preset(future_steps=future)
     cfg.observations.history = history
-    env = TrackingEnv(cfg, g1_23, [stand], num_envs=3)
+    env = TrackingEnv(cfg, g1_23, [stand], num_envs=3, runtime=ONE_THREAD)
     obs, reward, dones, _ = env.step(torch.zeros(3, 23))
     assert obs["teacher"].shape == (3, env.teacher_obs_size)
     assert obs["student"].shape == (3, env.student_obs_size)
@@ -202,13 +203,13 @@ def test_student_observation_is_invariant_to_shifting_the_world(g1_23, real_clip
     real_clip_29.save(tmp_path / "real.npz")
     [real] = import_file(tmp_path / "real.npz", g1_23)
     far = _shifted(real, g1_23, np.array([7.0, -4.0, 0.0]))
-    env = TrackingEnv(_preset(), g1_23, [real, far], num_envs=2)
+    env = TrackingEnv(_preset(), g1_23, [real, far], num_envs=2, runtime=ONE_THREAD)
     obs = env.reset_to(torch.arange(2), torch.tensor([0, 1]), torch.tensor([40, 40]))
     noise = torch.randn(10, 23, generator=torch.Generator().manual_seed(0)) * 0.05
     for step in range(10):
         torch.testing.assert_close(obs["student"][0], obs["student"][1], atol=2e-3, rtol=0)
         # Open loop: PD targets on the reference joints, plus the same noise for both.
-        follow = (env.context().ref.joint_pos - env.default_joint_pos) / env.action_scale
+        follow = (env.context().ref.joint_pos - env.spec.default_joint_pos) / env.spec.action_scale
         obs, _, dones, _ = env.step(follow + noise[step])
         assert not dones.any()
     assert (env.backend.state.body_pos_w[1, 0, :2] - env.backend.state.body_pos_w[0, 0, :2]
@@ -218,9 +219,9 @@ def test_student_observation_is_invariant_to_shifting_the_world(g1_23, real_clip
 def test_same_seed_same_rollout(g1_23, stand):
     def rollout():
         cfg = task_preset("ams")
-        cfg.threads = 2
         cfg.randomization.enabled = True
-        env = TrackingEnv(cfg, g1_23, [stand, _synthetic(stand)], num_envs=4, seed=7)
+        env = TrackingEnv(cfg, g1_23, [stand, _synthetic(stand)], num_envs=4, seed=7,
+                          runtime=Runtime(threads=2))
         actions = torch.randn(30, 4, 23, generator=torch.Generator().manual_seed(1))
         trace = []
         for a in actions:
@@ -238,13 +239,15 @@ def test_residual_actions_command_the_reference_joints(g1_23, real_clip_29, tmp_
 
     real_clip_29.save(tmp_path / "real.npz")
     [real] = import_file(tmp_path / "real.npz", g1_23)
-    env = TrackingEnv(_preset(action_offset="reference"), g1_23, [real], num_envs=2)
+    env = TrackingEnv(_preset(action_offset="reference"), g1_23, [real], num_envs=2,
+                      runtime=ONE_THREAD)
     env.reset_to(torch.arange(2), torch.zeros(2, dtype=torch.long), torch.tensor([10, 50]))
     env.step(torch.zeros(2, 23))
     commanded = torch.from_numpy(env.backend.ctrl).float()
     torch.testing.assert_close(commanded, env.bank.joint_pos[torch.tensor([11, 51])])
     with pytest.raises(Exception, match="action_offset must be one of default, reference"):
-        TrackingEnv(_preset(action_offset="sideways"), g1_23, [real], num_envs=1)
+        TrackingEnv(_preset(action_offset="sideways"), g1_23, [real], num_envs=1,
+                    runtime=ONE_THREAD)
 
 
 @pytest.mark.slow
@@ -254,8 +257,8 @@ def test_compiled_task_maths_match_eager(g1_23, stand):
     actions = 0.3 * torch.randn(12, 3, 23, generator=torch.Generator().manual_seed(2))
     traces = []
     for compile_task in (False, True):
-        env = TrackingEnv(task_preset("ams", compile=compile_task), g1_23,
-                          [stand, _synthetic(stand)], num_envs=3, seed=5)
+        env = TrackingEnv(task_preset("ams"), g1_23, [stand, _synthetic(stand)], num_envs=3,
+                          seed=5, runtime=Runtime(compile=compile_task))
         trace = []
         for a in actions:
             obs, reward, dones, _ = env.step(a)
@@ -276,7 +279,8 @@ def test_feedforward_targets_stop_the_stance_legs_sagging(g1_23, stand):
     with the inverse-dynamics feedforward the same zero action holds the pose."""
     sag = {}
     for mode in ("reference", "feedforward"):
-        env = TrackingEnv(_preset(action_offset=mode), g1_23, [stand], num_envs=1)
+        env = TrackingEnv(_preset(action_offset=mode), g1_23, [stand], num_envs=1,
+                          runtime=ONE_THREAD)
         env.keep_context = True
         env.reset_to(torch.arange(1), torch.zeros(1, dtype=torch.long),
                      torch.zeros(1, dtype=torch.long))

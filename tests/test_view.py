@@ -15,8 +15,8 @@ import pytest
 from ams.errors import AmsError
 from ams.motion.library import Library
 from ams.robot.kinematics import forward_kinematics
-from ams.task.env import tracked_bodies
 from ams.task.motions import standing_reference
+from ams.task.spec import tracked_bodies
 from tests.conftest import run_ams
 
 

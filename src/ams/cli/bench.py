@@ -27,12 +27,15 @@ def bench_sim_command(
     compile_task: Annotated[bool, typer.Option(
         "--compile/--no-compile", help="Fuse the task maths with torch.compile, as training "
         "does (the one-off compile is timed apart).")] = True,
+    backend: Annotated[str, typer.Option(
+        help="cpu (MuJoCo's C engine) or warp (MuJoCo Warp; both sides use it)")] = "cpu",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
-    """Task env-steps/s (physics + observations + rewards) against bare mj_step x4."""
+    """Task env-steps/s (physics + observations + rewards) against bare physics x4."""
     from ams.task.bench import bench_sim
 
-    result = bench_sim(robot, num_envs, seconds, threads, compile_task=compile_task)
+    result = bench_sim(robot, num_envs, seconds, threads, compile_task=compile_task,
+                       backend_kind=backend)
     if as_json:
         print(json.dumps(result))
         return

@@ -18,8 +18,9 @@ from ams.evaluate.rollout import evaluation_task
 from ams.learn.config import config_from_run
 from ams.learn.rundir import RunDir
 from ams.robot import load_robot
-from ams.task.env import TrackingEnv, tracked_bodies
+from ams.task.env import TrackingEnv
 from ams.task.motions import standing_reference
+from ams.task.spec import tracked_bodies
 
 FORMAT_VERSION = 1
 
@@ -52,7 +53,7 @@ def export_policy(run: Path, out: Path, teacher: bool = False,
     if out.suffix != ".onnx":
         raise AmsError(f"--out {out}: the file must end in .onnx")
     graph = io.BytesIO()  # in memory: the file is written once, with its metadata
-    torch.onnx.export(model, (example,), graph, input_names=["obs"],
+    torch.onnx.export(model, (example,), graph, input_names=["obs"],  # type: ignore[arg-type]
                       output_names=["actions"], dynamic_axes={"obs": {0: "batch"},
                                                               "actions": {0: "batch"}},
                       opset_version=18, dynamo=False)

@@ -37,16 +37,16 @@ def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
             raise AmsError(f"{clip.name}: {clip.fps:g} fps, the policy runs at "
                            f"{1 / policy.control_period_s:g} Hz")
     metrics = [evaluate_rollout(play_clip(player, clip, s)) for clip, s in clips]
-    result = {"policy": str(policy_path), "motions": str(motion),
-              "groups": by_split(metrics),
-              "clips": [{"name": m.name, "split": m.split, "success": m.success,
+    rows: list[dict] = [{"name": m.name, "split": m.split, "success": m.success,
                          "frames": m.frames, "g_mpjpe_mm": m.g_mpjpe_mm,
-                         "mpjpe_mm": m.mpjpe_mm} for m in metrics]}
+                         "mpjpe_mm": m.mpjpe_mm} for m in metrics]
+    result = {"policy": str(policy_path), "motions": str(motion),
+              "groups": by_split(metrics), "clips": rows}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         write_text_atomic(out / "play_metrics.json", json.dumps(result, indent=1) + "\n")
         with open(out / "play_per_clip.csv", "w", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(result["clips"][0]))
+            writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
             writer.writeheader()
-            writer.writerows(result["clips"])
+            writer.writerows(rows)
     return result

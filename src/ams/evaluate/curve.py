@@ -10,7 +10,6 @@ for the paper's adaptive sampling ("failed motions during evaluation").
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -40,8 +39,9 @@ class FrameZeroEvaluator:
     """Success, g-MPJPE and the share of frames tracked, each clip from its first frame."""
 
     def __init__(self, task: TaskConfig, clips: list[Clip]):
-        # Eager maths: a compile per evaluation would cost more than the rollouts.
-        self.task = dataclasses.replace(task, compile=False)
+        # Eager maths (run_rollouts' default runtime): a compile per evaluation would cost
+        # more than the rollouts.
+        self.task = task
         self.clips = clips
 
     def __call__(self, act: ActFn) -> FrameZeroResult:

@@ -7,6 +7,7 @@ import dataclasses
 import io
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -65,11 +66,14 @@ def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | Non
         writer.writerow({k: row[k] for k in PER_MOTION_FIELDS})
     write_text_atomic(out / "per_motion.csv", buffer.getvalue())
     if save_rollouts:
-        for r in rollouts:
-            with atomic_write(out / "rollouts" / f"{r.name}.npz") as handle:
-                np.savez_compressed(handle, body_pos=r.body_pos, ref_body_pos=r.ref_body_pos,
-                                    contacts=r.contacts, ref_contacts=r.ref_contacts,
-                                    foot_vel=r.foot_vel, qpos=r.qpos, source=r.source,
-                                    split=r.split)
+        for rollout in rollouts:
+            arrays: dict[str, Any] = {
+                "body_pos": rollout.body_pos, "ref_body_pos": rollout.ref_body_pos,
+                "contacts": rollout.contacts, "ref_contacts": rollout.ref_contacts,
+                "foot_vel": rollout.foot_vel, "source": rollout.source, "split": rollout.split}
+            if rollout.qpos is not None:
+                arrays["qpos"] = rollout.qpos
+            with atomic_write(out / "rollouts" / f"{rollout.name}.npz") as handle:
+                np.savez_compressed(handle, **arrays)
     error_histogram(results, out / "per_motion_errors.png")
     return summary

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from ams.errors import AmsError
+from ams.learn.config import TRAIN_PRESETS
 
 # (group, metric, header, lower is better)
 COLUMNS = (
@@ -21,12 +22,7 @@ COLUMNS = (
     ("all", "mpjpe_mm", "All MPJPE", True),
     ("all", "success_pct", "All Succ. %", False),
 )
-ROW_NAMES = {
-    "ams": "AMS (ours)", "general-only": "AMS w/ General Rewards Only",
-    "all-rewards-all-data": "AMS w/ All Rewards for All Data",
-    "no-adaptive": "AMS w/o Adaptive Learning (AS+ARS)", "no-as": "AMS w/o Adaptive Sampling",
-    "no-ars": "AMS w/o Adaptive Reward Shaping", "omnih2o": "OmniH2O", "hub": "HuB",
-}
+ROW_NAMES = {name: row.label for name, row in TRAIN_PRESETS.items()}
 
 
 def load_metrics(path: Path) -> dict:

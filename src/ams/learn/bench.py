@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -35,7 +36,8 @@ def bench_train(motions: Path | None = None, num_envs: int | None = None, rounds
     compile and the first rollouts), each beside a bare-physics round of as many steps.
     ``motions``: a library whose train split is used; default a standing clip."""
     torch.set_num_threads(1)  # as `ams train`: MuJoCo's threads own the cores
-    overrides = {"eval_interval": 0, "time_limit_min": None, "num_envs": num_envs}
+    overrides: dict[str, Any] = {"eval_interval": 0, "time_limit_min": None,
+                                 "num_envs": num_envs}
     cfg = train_config("ams", "laptop", compile=compile_task, **overrides)
     robot = load_robot(robot_name)
     clips = (load_library_clips(motions) if motions
@@ -43,13 +45,14 @@ def bench_train(motions: Path | None = None, num_envs: int | None = None, rounds
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(cfg, clips, Path(tmp))
         backend = trainer.env.backend
+        assert isinstance(backend, MujocoCpuBackend)  # the trainer builds the CPU backend
         physics = MujocoCpuBackend(robot, cfg.num_envs, threads=backend.threads,
                                    decimation=cfg.task.decimation)
         steps = cfg.ppo.num_steps_per_env
         for _ in range(warmup):
             trainer.iterate()
         physics_times, iteration_times = [], []
-        phases = {p: [] for p in PHASES}
+        phases: dict[str, list[float]] = {p: [] for p in PHASES}
         for _ in range(rounds):
             physics_times.append(bare_physics_seconds(backend, physics, steps))
             logs = trainer.iterate()

@@ -5,13 +5,14 @@ from __future__ import annotations
 import copy
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Any
 
 from ams.errors import AmsError
 from ams.learn.adaptive_sampling import AdaptiveSamplingConfig
 from ams.learn.curriculum import AssistCurriculum, TerminationCurriculum
 from ams.learn.reward_shaping import RewardShapingConfig
 from ams.learn.start_bins import StartBinsConfig
-from ams.task.config import TaskConfig, check_choice, task_preset
+from ams.task.config import Runtime, TaskConfig, check_choice, task_preset
 
 SYMMETRY_MODES = ("none", "augment", "loss")
 
@@ -52,6 +53,7 @@ class TrainConfig:
     preset: str = "ams"
     budget: str = "laptop"
     task: TaskConfig = field(default_factory=TaskConfig)
+    runtime: Runtime = field(default_factory=Runtime)  # compile, threads: not the MDP
     ppo: PpoConfig = field(default_factory=PpoConfig)
     adaptive_sampling: AdaptiveSamplingConfig | None = field(
         default_factory=AdaptiveSamplingConfig)
@@ -73,17 +75,31 @@ class TrainConfig:
     seed: int = 0
 
 
-# Table I rows: (task preset, adaptive sampling, adaptive reward shaping).
-TRAIN_PRESETS: dict[str, tuple[str, bool, bool]] = {
-    "ams": ("ams", True, True),
-    "general-only": ("general-only", True, True),
-    "all-rewards-all-data": ("all-rewards-all-data", True, True),
-    "no-as": ("ams", False, True),
-    "no-ars": ("ams", True, False),
-    "no-adaptive": ("ams", False, False),
-    "omnih2o": ("omnih2o", False, False),
-    "hub": ("hub", False, False),
+@dataclass(frozen=True)
+class TableRow:
+    """One row of the paper's Table I: the task preset (rewards and where the balance
+    priors apply), whether adaptive sampling and adaptive reward shaping run, its label."""
+
+    task: str
+    adaptive_sampling: bool
+    reward_shaping: bool
+    label: str
+
+
+# The one registry of Table I's rows: `ams train --preset`, `ams ablate` and `ams table`
+# read it (the CLI's help lists the same names; a test keeps them equal).
+TRAIN_PRESETS: dict[str, TableRow] = {
+    "ams": TableRow("ams", True, True, "AMS (ours)"),
+    "general-only": TableRow("general-only", True, True, "AMS w/ General Rewards Only"),
+    "all-rewards-all-data": TableRow("all-rewards-all-data", True, True,
+                                     "AMS w/ All Rewards for All Data"),
+    "no-as": TableRow("ams", False, True, "AMS w/o Adaptive Sampling"),
+    "no-ars": TableRow("ams", True, False, "AMS w/o Adaptive Reward Shaping"),
+    "no-adaptive": TableRow("ams", False, False, "AMS w/o Adaptive Learning (AS+ARS)"),
+    "omnih2o": TableRow("omnih2o", False, False, "OmniH2O"),
+    "hub": TableRow("hub", False, False, "HuB"),
 }
+
 
 @dataclass(frozen=True)
 class Budget:
@@ -127,18 +143,18 @@ def train_config(preset: str = "ams", budget: str = "laptop", compile: bool | No
         raise AmsError(f"unknown preset {preset!r}; choose one of {', '.join(TRAIN_PRESETS)}")
     if budget not in BUDGETS:
         raise AmsError(f"unknown budget {budget!r}; choose one of {', '.join(BUDGETS)}")
-    task_name, use_as, use_ars = TRAIN_PRESETS[preset]
+    row = TRAIN_PRESETS[preset]
     spec = BUDGETS[budget]
-    task = task_preset(task_name)
+    task = task_preset(row.task)
     task.command = dataclasses.replace(task.command,
                                        action_offset=action_offset or spec.action_offset)
-    task.compile = spec.compile if compile is None else compile
     ppo = spec.ppo if symmetry is None else dataclasses.replace(spec.ppo, symmetry=symmetry)
     cfg = TrainConfig(
         preset=preset, budget=budget, task=task, time_limit_min=spec.time_limit_min,
+        runtime=Runtime(compile=spec.compile if compile is None else compile),
         ppo=copy.deepcopy(ppo),
-        adaptive_sampling=AdaptiveSamplingConfig() if use_as else None,
-        reward_shaping=RewardShapingConfig() if use_ars else None,
+        adaptive_sampling=AdaptiveSamplingConfig() if row.adaptive_sampling else None,
+        reward_shaping=RewardShapingConfig() if row.reward_shaping else None,
         num_envs=spec.num_envs, max_iterations=spec.max_iterations,
         termination_curriculum=copy.deepcopy(spec.termination_curriculum),
     )
@@ -154,7 +170,7 @@ def config_from_run(meta: dict, where: object, key: str = "train") -> TrainConfi
     """The TrainConfig saved in a run's config.json; a section of the wrong shape is one
     clear error."""
     try:
-        cfg = from_dict(TrainConfig, meta[key])
+        cfg = from_dict(TrainConfig, _migrated(meta[key]))
     except (KeyError, TypeError, AttributeError, ValueError) as exc:
         raise AmsError(f"{where}/config.json: the {key!r} section is not a training config "
                        f"of this version ({type(exc).__name__}: {exc})") from None
@@ -163,9 +179,22 @@ def config_from_run(meta: dict, where: object, key: str = "train") -> TrainConfi
     return cfg
 
 
-def to_dict(cfg: object) -> dict:
+def _migrated(section: object) -> object:
+    """A config.json section of an earlier version in today's shape: ``compile`` and
+    ``threads`` sat inside ``task`` before they moved to ``runtime``."""
+    if not isinstance(section, dict) or "runtime" in section:
+        return section
+    task = section.get("task")
+    if not isinstance(task, dict):
+        return section
+    knobs = {k: task[k] for k in ("compile", "threads") if k in task}
+    return {**section, "runtime": knobs,
+            "task": {k: v for k, v in task.items() if k not in knobs}}
+
+
+def to_dict(cfg: Any) -> dict:
     """JSON-ready form of any nested config dataclass."""
-    return dataclasses.asdict(cfg)  # type: ignore[arg-type]
+    return dataclasses.asdict(cfg)
 
 
 def from_dict(kind: type, data: object) -> object:
@@ -213,6 +242,8 @@ def apply_overrides(cfg: TrainConfig, assignments: list[str]) -> TrainConfig:
         except json.JSONDecodeError:
             value = text
         node: object = data
+        parent: Any = None  # the container of ``node`` and its key or index there
+        slot: Any = None
         parts = key.split(".")
         for depth, part in enumerate(parts):
             where = ".".join(parts[:depth]) or "the config"
@@ -249,7 +280,7 @@ def apply_overrides(cfg: TrainConfig, assignments: list[str]) -> TrainConfig:
             raise AmsError(f"--set {key}: expected {type(node).__name__}, got {text!r}")
         if value is None and not _optional(parts):
             raise AmsError(f"--set {key}: cannot be null (only optional sections can be off)")
-        parent[slot] = value  # type: ignore[index]
+        parent[slot] = value
     try:
         result = from_dict(TrainConfig, data)
     except (TypeError, ValueError) as exc:

@@ -45,7 +45,7 @@ def load_library_clips(path: Path, splits: tuple[str, ...] = ("train",)) -> list
     clips = []
     for name in names:
         clip, problems = library.checked_clip(library.entries[name])
-        if problems:
+        if problems or clip is None:
             raise AmsError(f"{path}: clip {name!r} is invalid: {problems[0]} "
                            f"(see ams motion check {path})")
         clips.append(clip)
@@ -86,14 +86,16 @@ class Trainer:
         self.run = RunDir(out)
         torch.manual_seed(cfg.seed)
         robot = load_robot(cfg.task.robot)
-        self.env = TrackingEnv(cfg.task, robot, clips, cfg.num_envs, seed=cfg.seed)
+        self.env = TrackingEnv(cfg.task, robot, clips, cfg.num_envs, seed=cfg.seed,
+                               runtime=cfg.runtime)
         self.venv = RslEnv(self.env)
         with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models
             self.alg = self.build_algorithm()
         self.iteration = 0
         self.outcomes = MotionOutcomes(self.env.num_motions)
-        self.errors = ErrorTable({k: tuple(v.shape) for k, v in self.env.adaptive.sigma.items()})
-        self.sigma_defaults = {t.name: float(t.sigma) for t in self.env.terms
+        self.errors = ErrorTable({k: (v.shape[0], v.shape[1])
+                                  for k, v in self.env.adaptive.sigma.items()})
+        self.sigma_defaults = {t.name: float(t.sigma) for t in self.env.spec.terms
                                if t.sigma is not None}
         self.start_bins = StartBins(self.env.bank.lengths, 1.0 / self.env.step_dt,
                                     cfg.start_bins) if cfg.start_bins else None

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
@@ -17,7 +19,7 @@ class RslEnv(VecEnv):
         self.num_actions = env.num_actions
         self.max_episode_length = env.max_episode_steps
         self.device = "cpu"
-        self.cfg = {}
+        self.cfg: dict[str, Any] = {}
         self._obs = env.reset()
         # rsl-rl's symmetry extension hands this env to ams.task.mirror.augment.
         self.mirror = TaskMirror(env.robot, env.bodies, len(env.cfg.command.future_steps),

@@ -237,7 +237,7 @@ def evaluate(robot: Robot, joint_pos: np.ndarray, joint_vel: np.ndarray, contact
 def _startable(contacts: np.ndarray, m: Measures, rules: Rules) -> np.ndarray:
     """Frames a clip may start on: a foot labelled down and on the floor, the root neither
     fast nor sinking."""
-    down = (contacts & (m.sole_z <= rules.contact_float_m)).any(axis=1)
+    down = np.asarray((contacts & (m.sole_z <= rules.contact_float_m)).any(axis=1))
     if m.root_vel is None:
         return down
     calm = (np.linalg.norm(m.root_vel[:, :2], axis=1) <= rules.start_speed_m_s) & (

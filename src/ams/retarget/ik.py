@@ -161,7 +161,7 @@ class FrameIK:
             elif name in ("left_foot", "right_foot"):
                 f = FEET.index(name.split("_")[0])
                 task.set_target(_se3(frame.foot_rot[f], frame.foot_pos[f]))
-            else:
+            elif key is not None:
                 task.set_target(_se3(np.eye(3), frame.points[K[key]]))
 
     def solve(self, frame: FrameTargets, dt: float) -> np.ndarray:

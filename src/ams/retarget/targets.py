@@ -138,7 +138,7 @@ class Targets:
 
 def segment_lengths(human: np.ndarray) -> np.ndarray:
     """Median length of each keypoint's segment to its parent, (K-1,) in ``KEYPOINTS[1:]``."""
-    parents = [K[p] for p in list(KEYPOINT_PARENTS.values())[1:]]
+    parents = [K[p] for p in list(KEYPOINT_PARENTS.values())[1:] if p is not None]
     return np.median(np.linalg.norm(human[:, 1:] - human[:, parents], axis=-1), axis=0)
 
 
@@ -156,7 +156,7 @@ def scale_to_robot(human: np.ndarray, robot: RobotSkeleton,
     for f, side in enumerate(FEET):
         out[:, K[f"{side}_hip"]] = out[:, 0] + pelvis_frame @ robot.hip_offsets[f]
     for name, parent in list(KEYPOINT_PARENTS.items())[1:]:
-        if name.endswith("_hip"):
+        if name.endswith("_hip") or parent is None:
             continue
         k, p = K[name], K[parent]
         target_len = (lengths[k - 1] if name.endswith("_toe")

@@ -71,9 +71,11 @@ class SimBackend(Protocol):
     # ``reset``; ``state_from`` turns them into a SimState with torch maths only, so that
     # the task's compiled step can read the simulator without leaving the graph.
     raw: tuple[torch.Tensor, ...]
-    # (N, nq) MuJoCo positions as of the last step or reset: what evaluation records so that
-    # `ams view` can pose the robot's meshes.
-    qpos: np.ndarray
+
+    @property
+    def qpos(self) -> np.ndarray:
+        """(N, nq) MuJoCo positions as of the last step or reset: what evaluation records
+        so that `ams view` can pose the robot's meshes."""
 
     def state_from(self, raw: tuple[torch.Tensor, ...]) -> SimState: ...
 

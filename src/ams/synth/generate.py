@@ -7,6 +7,7 @@ accepted clips is the first N accepted indices whatever the worker count or resu
 
 from __future__ import annotations
 
+import collections.abc
 import contextlib
 import multiprocessing
 import os
@@ -167,7 +168,7 @@ def _one_blas_thread_each() -> Iterator[None]:
 
 
 def _outcomes(robot: str, cfg: SynthConfig, seed: int, start: int, workers: int
-              ) -> Iterator[Outcome]:
+              ) -> collections.abc.Generator[Outcome, None, None]:
     """Outcomes of indices start, start+1, … in order (endless; the caller stops)."""
     if workers <= 1:
         generator = Generator(robot, cfg)

@@ -222,7 +222,7 @@ class Problem:
             if self.stage == 2:
                 mujoco.mj_jacSubtreeCom(model, data, jc, 1)
                 jcom[t] = jc
-            for k in np.flatnonzero(active[t]):
+            for k in np.flatnonzero(active[t]).tolist():
                 g = self.geoms[k]
                 point = data.geom_xpos[g].copy()
                 point[2] = ground[t, k]

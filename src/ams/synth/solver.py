@@ -61,7 +61,7 @@ class BandedLM:
         """For each pair of neighbour offsets (a ≥ b) of a coupled residual at frame t: the
         frames t where both exist and the band positions of block (t+a, t+b)."""
         frames, nv = self.frames, self.nv
-        out = []
+        out: list[tuple[int, int, np.ndarray, tuple[np.ndarray, ...]]] = []
         i, j = np.meshgrid(np.arange(nv), np.arange(nv), indexing="ij")
         for a in (-1, 0, 1):
             for b in (-1, 0, 1):

@@ -11,14 +11,14 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-import mujoco
 import numpy as np
 import torch
 
-from ams.robot import load_robot
+from ams.robot import Robot, load_robot
 from ams.robot.g1 import DEFAULT_ROBOT
 from ams.sim import MujocoCpuBackend
-from ams.task.config import task_preset
+from ams.sim.mujoco_warp import MujocoWarpBackend
+from ams.task.config import Runtime, task_preset
 from ams.task.env import TrackingEnv
 from ams.task.motions import standing_reference
 
@@ -26,20 +26,22 @@ GOAL_RATIO = 0.7
 GOAL_TASK_STEPS_PER_S = 4000
 
 
-def _copy_states(source: MujocoCpuBackend, target: MujocoCpuBackend) -> None:
-    spec = mujoco.mjtState.mjSTATE_INTEGRATION
-    state = np.zeros(mujoco.mj_stateSize(source.base_model, spec))
-    for model, src, dst in zip(target.models, source.datas, target.datas, strict=True):
-        mujoco.mj_getState(model, src, state, spec)
-        mujoco.mj_setState(model, dst, state, spec)
+Backend = MujocoCpuBackend | MujocoWarpBackend  # those with a bare_physics_step
 
 
-def bare_physics_seconds(source: MujocoCpuBackend, physics: MujocoCpuBackend,
-                         steps: int) -> float:
+def bare_twin(backend: Backend, robot: Robot, num_envs: int, decimation: int) -> Backend:
+    """A second backend of the same kind, size and threads or device: the baseline."""
+    if isinstance(backend, MujocoWarpBackend):
+        return MujocoWarpBackend(robot, num_envs, device=str(backend.device),
+                                 decimation=decimation)
+    return MujocoCpuBackend(robot, num_envs, threads=backend.threads, decimation=decimation)
+
+
+def bare_physics_seconds(source: Backend, physics: Backend, steps: int) -> float:
     """Seconds for ``steps`` bare physics steps of ``physics`` started from ``source``'s
     robots as they stand (pose, velocity, PD targets, warm start): the baseline round of
     every benchmark here, on the same physical situations as the side it is compared to."""
-    _copy_states(source, physics)
+    physics.load_state_dict(source.state_dict())
     tick = time.perf_counter()
     for _ in range(steps):
         physics.bare_physics_step()
@@ -62,7 +64,7 @@ def _op_cost_us(before: Callable[[], object], samples: int = 40) -> float:
 
 def bench_sim(robot_name: str = DEFAULT_ROBOT, num_envs: int = 64, seconds: float = 10.0,
               threads: int | None = None, preset: str = "ams", steps_per_round: int = 25,
-              compile_task: bool = True) -> dict:
+              compile_task: bool = True, backend_kind: str = "cpu") -> dict:
     """Alternate rounds of ``steps_per_round`` bare physics steps and as many task steps,
     both from the same robot states, until ``seconds`` have passed. The ratio is the
     median over rounds of physics time / task time: a burst of load from a neighbour on a
@@ -71,21 +73,24 @@ def bench_sim(robot_name: str = DEFAULT_ROBOT, num_envs: int = 64, seconds: floa
     back, and right after a physics step."""
     torch.set_num_threads(1)  # MuJoCo's threads own the cores; torch ops are tiny here
     robot = load_robot(robot_name)
-    cfg = task_preset(preset, threads=threads, compile=compile_task)
-    env = TrackingEnv(cfg, robot, [standing_reference(robot, seconds=20.0)], num_envs, seed=0)
+    cfg = task_preset(preset)
+    env = TrackingEnv(cfg, robot, [standing_reference(robot, seconds=20.0)], num_envs, seed=0,
+                      runtime=Runtime(compile=compile_task, threads=threads,
+                                      backend=backend_kind))
     backend = env.backend
-    # Bare physics on its own MjData (same model, same thread count), started each round
-    # from the task's robots as they stand (pose, velocity, PD targets, warm start), so
-    # both sides step the same physical situations.
-    physics = MujocoCpuBackend(robot, num_envs, threads=backend.threads,
-                               decimation=cfg.decimation)
+    assert isinstance(backend, MujocoCpuBackend | MujocoWarpBackend)
+    # Bare physics of the same kind on its own data (same model, same threads or device),
+    # started each round from the task's robots as they stand (pose, velocity, PD targets,
+    # warm start), so both sides step the same physical situations.
+    physics = bare_twin(backend, robot, num_envs, cfg.decimation)
     actions = torch.zeros(num_envs, robot.num_dof)
     start = time.perf_counter()
     for _ in range(3):  # compiles (when asked) and warms up
         env.step(actions)
     warmup_s = time.perf_counter() - start
     env.reset()
-    task_times, physics_times = [], []
+    task_times: list[float] = []
+    physics_times: list[float] = []
     deadline = time.perf_counter() + seconds
     while time.perf_counter() < deadline or len(task_times) < 3:
         physics_times.append(bare_physics_seconds(backend, physics, steps_per_round))
@@ -102,7 +107,8 @@ def bench_sim(robot_name: str = DEFAULT_ROBOT, num_envs: int = 64, seconds: floa
     physics_rate = steps / sum(physics_times)
     ratio = float(np.median(np.array(physics_times) / np.array(task_times)))
     return {
-        "robot": robot_name, "num_envs": num_envs, "threads": backend.threads,
+        "robot": robot_name, "num_envs": num_envs, "backend": backend_kind,
+        "threads": getattr(backend, "threads", 1),
         "seconds": seconds, "preset": preset, "compiled": compile_task,
         "warmup_s": round(warmup_s, 1), "rounds": len(task_times),
         "task_env_steps_per_s": round(task_rate, 1),

@@ -168,14 +168,37 @@ class TaskConfig:
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
     assist: AssistConfig | None = None  # off unless a training budget turns it on
     decimation: int = DECIMATION
-    threads: int | None = None
-    # Fuse the per-step torch maths with torch.compile (inductor, C++ on CPU): about 4× less
-    # task time per step for a one-off compile of ~30-60 s; off for short runs and tests.
-    compile: bool = False
 
     def __post_init__(self) -> None:
         check_choice("balance_scope", self.balance_scope, BALANCE_SCOPES)
         check_choice("robot", self.robot, tuple(VARIANTS))
+
+
+@dataclass
+class Runtime:
+    """How the task runs on this machine, not what it is: results do not depend on it
+    (a test holds compiled and eager steps equal), so it lives outside TaskConfig."""
+
+    # Fuse the per-step torch maths with torch.compile (inductor, C++ on CPU): about 4× less
+    # task time per step for a one-off compile of ~30-60 s; off for short runs and tests.
+    compile: bool = False
+    threads: int | None = None  # physics threads; None: every core
+    # The simulator: "cpu" (MuJoCo's C engine on a thread pool, the default) or "warp"
+    # (MuJoCo Warp, all environments as the worlds of one model; ams.sim.mujoco_warp).
+    backend: str = "cpu"
+    device: str = "cpu"  # Warp's device for "warp"; the task's torch maths stay on the CPU
+
+    def __post_init__(self) -> None:
+        check_choice("runtime.backend", self.backend, SIM_BACKENDS)
+        if self.device != "cpu":
+            from ams.errors import AmsError
+
+            raise AmsError(f"runtime.device {self.device!r}: the task's torch maths run on "
+                           "the CPU, so the simulator does too (a CUDA device needs the task "
+                           "there as well, which is not built yet)")
+
+
+SIM_BACKENDS = ("cpu", "warp")
 
 
 PRESETS: dict[str, TaskConfig] = {

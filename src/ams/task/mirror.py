@@ -12,6 +12,8 @@ vector per observation group mirror it; actions are joint offsets and mirror as 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 
@@ -108,7 +110,8 @@ class TaskMirror:
         return actions[..., index] * sign
 
 
-def augment(env, obs=None, actions=None):
+def augment(env: Any, obs: Any = None, actions: torch.Tensor | None = None
+            ) -> tuple[Any, torch.Tensor | None]:
     """rsl-rl's data-augmentation function: the batch followed by its mirror image.
     ``env`` is the RslEnv, whose ``mirror`` is the task's TaskMirror."""
     mirror: TaskMirror = env.mirror
@@ -152,8 +155,10 @@ def mirror_library(library: Library, split: str = "train") -> tuple[int, int]:
     twins = []
     for name in names:
         clip, problems = library.checked_clip(library.entries[name])
-        twin = None if clip is None else mirror_clip(clip, load_robot(clip.robot))
-        problems = problems or check_clip(twin)
+        if clip is None:
+            raise AmsError(f"{library.root}: clip {name!r}: {problems[0]}")
+        twin = mirror_clip(clip, load_robot(clip.robot))
+        problems = check_clip(twin)
         if problems:
             raise AmsError(f"{library.root}: clip {name!r}: {problems[0]}")
         twins.append(twin)

@@ -108,7 +108,7 @@ class ViewerApp:
             self.track_index = index
             track = self.content.tracks[index]
             if self.clip.value != self.labels[index]:
-                self.clip.value = self.labels[index]
+                self.clip.value = self.labels[index]  # type: ignore[misc]  # viser's stub
             self.slider.max = track.frames - 1
             self._plots(track)
             self.show(index, 0)
@@ -142,7 +142,7 @@ class ViewerApp:
             frame = int(np.clip(frame, 0, track.frames - 1))
             self.frame = frame
             if int(self.slider.value) != frame:
-                self.slider.value = frame
+                self.slider.value = frame  # type: ignore[misc]  # settable; viser's stub
             ref = track.ref_qpos[frame]
             robot = track.qpos[frame] if track.qpos is not None else None
             if self.ghost and not self.show_ghost.value:
@@ -237,7 +237,7 @@ def _status(track: Track, frame: int) -> str:
     ref = "/".join(s for s, d in zip(lr, track.ref_contacts[frame], strict=True) if d) or "none"
     line = f"frame {frame} of {track.frames - 1} · {frame / track.fps:.2f} s · reference " \
            f"feet down: {ref}"
-    if track.contacts is not None:
+    if track.contacts is not None and track.error_mm is not None:
         got = "/".join(s for s, d in zip(lr, track.contacts[frame], strict=True) if d) or "none"
         line += f" · measured: {got} · error {track.error_mm[frame]:.0f} mm"
     return line
