@@ -202,11 +202,11 @@ class Trainer:
     def _resample(self, failed: torch.Tensor, e_mean: torch.Tensor, e_max: torch.Tensor,
                   seen: torch.Tensor) -> None:
         """The paper's probability update from one judgement of the motions."""
-        if not seen.any():
+        sampling = self.cfg.adaptive_sampling
+        if sampling is None or not seen.any():
             return
         self.env.adaptive.sampling_probs = update_probabilities(
-            self.env.adaptive.sampling_probs, failed, e_mean, e_max, seen,
-            self.cfg.adaptive_sampling)
+            self.env.adaptive.sampling_probs, failed, e_mean, e_max, seen, sampling)
         self.run.append_line("sampling_history.jsonl", {
             "iteration": self.iteration, "motions": self.motion_names,
             "probs": self.env.adaptive.sampling_probs.tolist()})
