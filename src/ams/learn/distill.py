@@ -9,17 +9,18 @@ from pathlib import Path
 from rsl_rl.algorithms import Distillation
 
 from ams.learn.config import TrainConfig
+from ams.learn.distributed import ONE_PROCESS, Ranks
 from ams.learn.models import model_spec
 from ams.learn.train import Trainer, ppo_cfg
 from ams.motion.clip import Clip
 
 
-def distill_cfg(cfg: TrainConfig, teacher_cfg: TrainConfig) -> dict:
+def distill_cfg(cfg: TrainConfig, teacher_cfg: TrainConfig, ranks: Ranks = ONE_PROCESS) -> dict:
     teacher = ppo_cfg(teacher_cfg)["actor"]
     return {
         "num_steps_per_env": cfg.ppo.num_steps_per_env,
         "obs_groups": {"student": ["student"], "teacher": ["teacher"]},
-        "multi_gpu": None,
+        "multi_gpu": ranks.rsl_rl_config(),
         "algorithm": {"class_name": "rsl_rl.algorithms.Distillation",
                       "learning_rate": cfg.distill_learning_rate, "num_learning_epochs": 1,
                       "gradient_length": cfg.ppo.num_steps_per_env, "max_grad_norm": 1.0,
@@ -46,7 +47,8 @@ class Distiller(Trainer):
 
     def build_algorithm(self):
         return Distillation.construct_algorithm(self.venv.get_observations(), self.venv,
-                                                distill_cfg(self.cfg, self.teacher_cfg), "cpu")
+                                                distill_cfg(self.cfg, self.teacher_cfg, self.ranks),
+                                                "cpu")
 
     def state_dict(self) -> dict:
         state = super().state_dict()

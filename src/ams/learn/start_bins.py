@@ -38,20 +38,20 @@ class StartBins:
         width = int(self.num_bins.max())
         self.valid = torch.arange(width)[None, :] < self.num_bins[:, None]  # (M, B)
         self.failures = torch.zeros(len(lengths), width, dtype=torch.float64)
-        self._pending = torch.zeros_like(self.failures)
+        self.pending = torch.zeros_like(self.failures)  # failures since the last update
 
     def record(self, motion: torch.Tensor, frame: torch.Tensor) -> None:
         """Failed episodes: their motions and the frames they failed on (both (K,))."""
         if len(motion):
             bins = (frame.long() // self.bin_frames).clamp(max=self.failures.shape[1] - 1)
-            self._pending.index_put_((motion.long(), bins), torch.ones(len(motion),
-                                                                       dtype=torch.float64),
-                                     accumulate=True)
+            self.pending.index_put_((motion.long(), bins), torch.ones(len(motion),
+                                                                      dtype=torch.float64),
+                                    accumulate=True)
 
     def update(self) -> None:
         """Fold the failures recorded since the last update into the EMA."""
-        self.failures = self.cfg.ema * self.failures + (1 - self.cfg.ema) * self._pending
-        self._pending.zero_()
+        self.failures = self.cfg.ema * self.failures + (1 - self.cfg.ema) * self.pending
+        self.pending.zero_()
 
     def probabilities(self) -> torch.Tensor:
         """(M, B) start probabilities, each row summing to 1 over the clip's bins."""
@@ -73,8 +73,8 @@ class StartBins:
         return float((h / norm).mean()) if math.isfinite(float(h.sum())) else 1.0
 
     def state_dict(self) -> dict:
-        return {"failures": self.failures.clone(), "pending": self._pending.clone()}
+        return {"failures": self.failures.clone(), "pending": self.pending.clone()}
 
     def load_state_dict(self, state: dict) -> None:
         self.failures = state["failures"].clone()
-        self._pending = state["pending"].clone()
+        self.pending = state["pending"].clone()

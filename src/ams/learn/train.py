@@ -20,6 +20,14 @@ from torch.utils.tensorboard import SummaryWriter
 from ams.errors import AmsError
 from ams.learn.adaptive_sampling import MotionOutcomes, update_probabilities
 from ams.learn.config import TrainConfig, to_dict
+from ams.learn.distributed import (
+    ONE_PROCESS,
+    Ranks,
+    any_rank,
+    from_environment,
+    max_over_ranks,
+    sum_over_ranks,
+)
 from ams.learn.models import model_spec
 from ams.learn.reward_shaping import ErrorTable, update_sigma
 from ams.learn.rundir import RunDir
@@ -52,7 +60,7 @@ def load_library_clips(path: Path, splits: tuple[str, ...] = ("train",)) -> list
     return clips
 
 
-def ppo_cfg(cfg: TrainConfig) -> dict:
+def ppo_cfg(cfg: TrainConfig, ranks: Ranks = ONE_PROCESS) -> dict:
     """rsl-rl's configuration dictionary for PPO on the teacher observations."""
     p = cfg.ppo
     symmetry = None if p.symmetry == "none" else {
@@ -61,7 +69,7 @@ def ppo_cfg(cfg: TrainConfig) -> dict:
     return {
         "num_steps_per_env": p.num_steps_per_env,
         "obs_groups": {"actor": ["teacher"], "critic": ["teacher"]},
-        "multi_gpu": None,
+        "multi_gpu": ranks.rsl_rl_config(),
         "algorithm": {
             "class_name": "rsl_rl.algorithms.PPO", "learning_rate": p.learning_rate,
             "schedule": p.schedule, "desired_kl": p.desired_kl,
@@ -84,13 +92,18 @@ class Trainer:
         self.cfg = cfg
         self.clips = clips
         self.run = RunDir(out)
-        torch.manual_seed(cfg.seed)
+        # Under torchrun each rank steps its own environments (its own seed); rank 0's
+        # weights are broadcast, and only rank 0 writes the run folder (learn/distributed).
+        self.ranks = from_environment()
+        torch.manual_seed(cfg.seed + self.ranks.rank)  # exploration noise differs by rank
         robot = load_robot(cfg.task.robot)
-        self.env = TrackingEnv(cfg.task, robot, clips, cfg.num_envs, seed=cfg.seed,
-                               runtime=cfg.runtime)
+        self.env = TrackingEnv(cfg.task, robot, clips, cfg.num_envs,
+                               seed=cfg.seed + self.ranks.rank, runtime=cfg.runtime)
         self.venv = RslEnv(self.env)
         with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models
             self.alg = self.build_algorithm()
+        if self.ranks.distributed:
+            self.alg.broadcast_parameters()
         self.iteration = 0
         self.outcomes = MotionOutcomes(self.env.num_motions)
         self.errors = ErrorTable({k: (v.shape[0], v.shape[1])
@@ -109,7 +122,7 @@ class Trainer:
 
     def build_algorithm(self):
         return PPO.construct_algorithm(self.venv.get_observations(), self.venv,
-                                       ppo_cfg(self.cfg), "cpu")
+                                       ppo_cfg(self.cfg, self.ranks), "cpu")
 
     # -- state ---------------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -140,13 +153,14 @@ class Trainer:
             self.env.adaptive.sigma[key] = value.clone()
         self.outcomes.load_state_dict(state["outcomes"])
         self.errors.load_state_dict(state["errors"])
-        self.env.generator.set_state(state["env_generator"])
-        torch.set_rng_state(state["torch_rng"])
+        if self.ranks.is_main:  # the checkpoint holds rank 0's robots and random streams
+            self.env.generator.set_state(state["env_generator"])
+            torch.set_rng_state(state["torch_rng"])
         best = state.get("best_score")
         self.best_score = (float(best[0]), float(best[1])) if best else None
         if self.start_bins and state.get("start_bins"):
             self.start_bins.load_state_dict(state["start_bins"])
-        if "env" in state:
+        if "env" in state and self.ranks.is_main:
             self.env.load_state_dict(state["env"])
             self.venv._obs = {k: v.clone() for k, v in state["observations"].items()}
 
@@ -161,7 +175,9 @@ class Trainer:
 
         return act
 
-    def save(self) -> Path:
+    def save(self) -> Path | None:
+        if not self.ranks.is_main:
+            return None
         return self.run.save_checkpoint(self.state_dict(), self.iteration)
 
     def _keep_if_best(self, logs: dict[str, float]) -> None:
@@ -172,9 +188,10 @@ class Trainer:
         if self.best_score is not None and score <= self.best_score:
             return
         self.best_score = score
-        self.run.save_best(self.state_dict(), {
-            "iteration": self.iteration, "success_pct": score[0],
-            "frames_tracked_pct": score[1]})
+        if self.ranks.is_main:
+            self.run.save_best(self.state_dict(), {
+                "iteration": self.iteration, "success_pct": score[0],
+                "frames_tracked_pct": score[1]})
 
     # -- adaptive learning ---------------------------------------------------------------
     def _adapt(self) -> dict[str, float]:
@@ -182,10 +199,14 @@ class Trainer:
         it = self.iteration
         sampling, shaping = self.cfg.adaptive_sampling, self.cfg.reward_shaping
         if sampling and not self.sampling_from_evaluation and it % sampling.interval == 0:
-            seen, failed, e_mean, e_max = self.outcomes.summary(sampling.fail_rate)
+            outcomes = self.outcomes  # pooled over the ranks: one global judgement
+            sum_over_ranks(outcomes.episodes, outcomes.failures, outcomes.error_sum)
+            max_over_ranks(outcomes.error_max)
+            seen, failed, e_mean, e_max = outcomes.summary(sampling.fail_rate)
             self._resample(failed, e_mean, e_max, seen)
             self.outcomes = MotionOutcomes(self.env.num_motions)
         if shaping and it % shaping.interval == 0:
+            sum_over_ranks(*self.errors.sums.values(), self.errors.counts)
             update_sigma(self.env.adaptive.sigma, self.sigma_defaults, self.errors, shaping)
             self.errors.clear()
         p = self.env.adaptive.sampling_probs
@@ -207,9 +228,10 @@ class Trainer:
             return
         self.env.adaptive.sampling_probs = update_probabilities(
             self.env.adaptive.sampling_probs, failed, e_mean, e_max, seen, sampling)
-        self.run.append_line("sampling_history.jsonl", {
-            "iteration": self.iteration, "motions": self.motion_names,
-            "probs": self.env.adaptive.sampling_probs.tolist()})
+        if self.ranks.is_main:
+            self.run.append_line("sampling_history.jsonl", {
+                "iteration": self.iteration, "motions": self.motion_names,
+                "probs": self.env.adaptive.sampling_probs.tolist()})
 
     def _resample_from(self, result: FrameZeroResult) -> None:
         """Adaptive sampling from a frame-0 evaluation, matched to the bank by name."""
@@ -276,6 +298,7 @@ class Trainer:
             failed = [r for r in finished if r.failed]
             self.start_bins.record(torch.tensor([r.motion for r in failed], dtype=torch.long),
                                    torch.tensor([r.end_frame for r in failed], dtype=torch.long))
+            sum_over_ranks(self.start_bins.pending)
             self.start_bins.update()
             self.env.adaptive.start_probs = self.start_bins.probabilities()
         self.iteration += 1
@@ -314,14 +337,16 @@ class Trainer:
         self.sampling_from_evaluation = bool(
             cfg.adaptive_sampling and cfg.adaptive_sampling.source == "evaluation"
             and evaluate and cfg.eval_interval)
-        writer = SummaryWriter(str(self.run.tensorboard), purge_step=self.iteration)
+        main = self.ranks.is_main
+        writer = SummaryWriter(str(self.run.tensorboard), purge_step=self.iteration) \
+            if main else None
         deadline = time.monotonic() + cfg.time_limit_min * 60 if cfg.time_limit_min else None
         reason = "max_iterations"
         last_save = time.monotonic()
         try:
             while self.iteration < cfg.max_iterations:
-                if deadline and time.monotonic() > deadline:
-                    reason = "time_limit"
+                if any_rank(bool(deadline and time.monotonic() > deadline)):
+                    reason = "time_limit"  # every rank stops at the same iteration
                     break
                 logs = self.iterate()
                 if evaluate and cfg.eval_interval and self.iteration % cfg.eval_interval == 0:
@@ -330,9 +355,10 @@ class Trainer:
                     self._keep_if_best(logs)
                     if self.sampling_from_evaluation:
                         self._resample_from(result)
-                for key, value in logs.items():
-                    writer.add_scalar(key, value, self.iteration)
-                self.run.append_metrics({"iteration": self.iteration, **logs})
+                if writer is not None:
+                    for key, value in logs.items():
+                        writer.add_scalar(key, value, self.iteration)
+                    self.run.append_metrics({"iteration": self.iteration, **logs})
                 if progress:
                     progress(self.iteration, logs)
                 if self.iteration % cfg.save_interval == 0 or (
@@ -343,12 +369,14 @@ class Trainer:
             reason = "interrupted"
         finally:
             self.save()
-            adaptive = self.env.adaptive
-            self.run.write_adaptive(self.motion_names, adaptive.sampling_probs, adaptive.sigma)
-            writer.close()
             self.env.close()
-            from ams.learn.curves import sampling_evolution, training_curves
+            if writer is not None:
+                adaptive = self.env.adaptive
+                self.run.write_adaptive(self.motion_names, adaptive.sampling_probs,
+                                        adaptive.sigma)
+                writer.close()
+                from ams.learn.curves import sampling_evolution, training_curves
 
-            training_curves(self.run.root)
-            sampling_evolution(self.run.root)
+                training_curves(self.run.root)
+                sampling_evolution(self.run.root)
         return reason
