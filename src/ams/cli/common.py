@@ -50,6 +50,9 @@ EnvsOpt = Annotated[int | None, typer.Option("--num-envs", min=1, help="Parallel
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed.")]
 SaveOpt = Annotated[int | None, typer.Option(
     "--save-interval", min=1, help="Iterations between checkpoints (also one every 5 min).")]
+BackendOpt = Annotated[str | None, typer.Option(
+    "--backend", help="Simulator: cpu (MuJoCo's C engine, the default) or warp (MuJoCo "
+    "Warp: needs the [gpu] extra).")]
 CompileOpt = Annotated[bool | None, typer.Option(
     "--compile/--no-compile", help="torch.compile the task maths (default: the budget's "
     "choice, on; a one-off ~20-60 s that very short runs may skip).")]

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from ams.cli.common import (
+    BackendOpt,
     CompileOpt,
     EnvsOpt,
     IterOpt,
@@ -30,16 +31,18 @@ def eval_command(
     checkpoint: Annotated[str, typer.Option(
         help="latest (the run's last state), best (its best frame-0 evaluation on the "
              "training clips, kept by ams train) or an iteration number (550)")] = "latest",
+    backend: BackendOpt = None,
 ) -> None:
     """Evaluate a policy with the paper's metrics per split (MoCap, Synthetic, All, OOD)."""
     import torch
 
     from ams.evaluate.run import evaluate_policy
     from ams.evaluate.table import render, table_rows
+    from ams.task.config import Runtime
 
     torch.set_num_threads(1)
     evaluate_policy(policy, motions, out, split, randomize, save_rollouts, seed or 0,
-                    checkpoint)
+                    checkpoint, runtime=Runtime(backend=backend or "cpu"))
     print(render(table_rows([out]))["md"], end="")
     console.print(f"metrics in {out / 'metrics.json'}, per motion in {out / 'per_motion.csv'}")
 

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from ams.cli.common import (
+    BackendOpt,
     CompileOpt,
     EnvsOpt,
     IterOpt,
@@ -71,6 +72,7 @@ def train(
     num_envs: EnvsOpt = None, max_iterations: IterOpt = None, time_limit: TimeOpt = None,
     seed: SeedOpt = None,
     compile_task: CompileOpt = None,
+    backend: BackendOpt = None,
     save_interval: SaveOpt = None,
     symmetry: Annotated[str | None, typer.Option(
         help="Left-right mirror symmetry: none, augment (mirrored samples) or loss "
@@ -90,11 +92,12 @@ def train(
     def new():
         if motions is None or out is None:
             raise AmsError("ams train needs --motions LIB and --out RUN (or --resume RUN)")
+        extra = [f"runtime.backend={backend}"] if backend else []
         return session.new_teacher(preset, motions, out, budget, num_envs=num_envs,
                                    max_iterations=max_iterations, time_limit_min=time_limit,
                                    seed=seed, compile=compile_task, save_interval=save_interval,
                                    symmetry=symmetry, action_offset=action_offset,
-                                   settings=settings)
+                                   settings=extra + (settings or []))
 
     _start_or_resume(resume, new, max_iterations, time_limit, "teacher")
 

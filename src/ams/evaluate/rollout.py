@@ -16,7 +16,7 @@ import torch
 from ams.evaluate.metrics import Rollout
 from ams.motion.clip import Clip
 from ams.robot import load_robot
-from ams.task.config import TaskConfig, TerminationConfig
+from ams.task.config import Runtime, TaskConfig, TerminationConfig
 from ams.task.env import TrackingEnv
 
 
@@ -34,7 +34,8 @@ def evaluation_task(task: TaskConfig, randomize: bool) -> TaskConfig:
 
 def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
                  make_policy: Callable[[dict, int], Callable], randomize: bool = False,
-                 batch: int = 32, seed: int = 0) -> list[Rollout]:
+                 batch: int = 32, seed: int = 0, runtime: Runtime | None = None
+                 ) -> list[Rollout]:
     """One rollout per clip; ``make_policy(example_obs, num_actions)`` builds the policy."""
     robot = load_robot(task.robot)
     cfg = evaluation_task(task, randomize)
@@ -42,7 +43,7 @@ def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
     policy = None
     for start in range(0, len(clips), batch):
         group = clips[start:start + batch]
-        env = TrackingEnv(cfg, robot, group, len(group), seed=seed)
+        env = TrackingEnv(cfg, robot, group, len(group), seed=seed, runtime=runtime)
         env.keep_context = True
         ids = torch.arange(len(group))
         obs = env.reset_to(ids, ids, torch.zeros_like(ids))

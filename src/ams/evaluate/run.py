@@ -20,6 +20,7 @@ from ams.evaluate.rollout import run_rollouts
 from ams.learn.config import config_from_run
 from ams.learn.rundir import RunDir
 from ams.motion.library import Library
+from ams.task.config import Runtime
 
 PER_MOTION_FIELDS = ("name", "source", "split", "success", "frames", "g_mpjpe_mm", "mpjpe_mm",
                      "contact_mismatch_pct", "slippage_m_s")
@@ -27,7 +28,7 @@ PER_MOTION_FIELDS = ("name", "source", "split", "success", "frames", "g_mpjpe_mm
 
 def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | None = None,
                     randomize: bool = False, save_rollouts: bool = False, seed: int = 0,
-                    checkpoint: str = "latest") -> dict:
+                    checkpoint: str = "latest", runtime: Runtime | None = None) -> dict:
     """``checkpoint``: the run's ``latest`` state, its ``best`` frame-0 evaluation or an
     iteration number."""
     rundir = RunDir(policy_run)
@@ -46,7 +47,8 @@ def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | Non
         loaded.append(Policy(policy_run, obs, num_actions, checkpoint))
         return loaded[-1]
 
-    rollouts = run_rollouts(task, clips, splits, make_policy, randomize, seed=seed)
+    rollouts = run_rollouts(task, clips, splits, make_policy, randomize, seed=seed,
+                            runtime=runtime)
     results = [evaluate_rollout(r) for r in rollouts]
     summary = {
         "policy": str(policy_run.resolve()), "kind": meta["kind"],
