@@ -109,3 +109,38 @@ def test_exporting_a_teacher_run_needs_the_teacher_flag(runs, tmp_path):
     assert run_ams("export", runs / "teacher", "--teacher", "--out",
                    tmp_path / "t.onnx").returncode == 0
     assert load_policy_file(tmp_path / "t.onnx").kind == "teacher"
+
+
+def test_an_embedded_reference_answers_each_time_step(runs, g1_23, tmp_path):
+    """`ams export --motion CLIP`: BeyondMimic's layout, obs + time_step in, the actions
+    and the clip's frame (clamped to its last) out."""
+    import onnxruntime
+
+    from ams.motion.clip import load_clip
+    from ams.task.spec import tracked_bodies
+
+    path = runs / "lib" / "balance.npz"
+    result = run_ams("export", runs / "student", "--out", tmp_path / "ref.onnx",
+                     "--motion", path)
+    assert result.returncode == 0, result.stderr
+    clip = load_clip(path)
+    with_ref = onnxruntime.InferenceSession(str(tmp_path / "ref.onnx"))
+    plain = onnxruntime.InferenceSession(str(runs / "student.onnx"))
+    assert [i.name for i in with_ref.get_inputs()] == ["obs", "time_step"]
+    obs = np.random.default_rng(0).normal(size=(1, 410)).astype(np.float32)
+    bodies = [clip.body_names.index(b) for b in tracked_bodies(g1_23)]
+    for step in (0, 7, clip.frames + 20):
+        out = dict(zip([o.name for o in with_ref.get_outputs()], with_ref.run(
+            None, {"obs": obs, "time_step": np.array([[step]], dtype=np.float32)}),
+            strict=True))
+        frame = min(step, clip.frames - 1)
+        np.testing.assert_allclose(out["actions"], plain.run(None, {"obs": obs})[0],
+                                   rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(out["joint_pos"][0], clip.joint_pos[frame], atol=1e-6)
+        np.testing.assert_allclose(out["body_quat_w"][0], clip.body_quat_w[frame, bodies],
+                                   atol=1e-6)
+        np.testing.assert_allclose(out["body_ang_vel_w"][0],
+                                   clip.body_ang_vel_w[frame, bodies], atol=1e-5)
+    meta = {p.key: p.value for p in onnx.load(str(tmp_path / "ref.onnx")).metadata_props}
+    assert meta["ams_reference_clip"] == "balance"
+    assert meta["ams_reference_frames"] == str(clip.frames)

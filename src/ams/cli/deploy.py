@@ -19,6 +19,9 @@ def export(
                                                "teacher) instead.")] = False,
     checkpoint: Annotated[str, typer.Option(
         help="latest, best or an iteration number")] = "latest",
+    motion: Annotated[Path | None, typer.Option(
+        "--motion", help="A clip to embed: a time_step input and the reference's joints and "
+                         "bodies at that frame as outputs (BeyondMimic's layout).")] = None,
 ) -> None:
     """One self-contained ONNX file (normaliser included, obs → actions) with the joint
     order, PD gains, default pose, action scale and observation layout as metadata."""
@@ -27,7 +30,7 @@ def export(
     from ams.deploy.export import export_policy
 
     torch.set_num_threads(1)
-    meta = export_policy(run, out, teacher, checkpoint)
+    meta = export_policy(run, out, teacher, checkpoint, motion)
     console.print(f"wrote {out} ({meta['ams_kind']}, {meta['ams_robot']}, iteration "
                   f"{meta['ams_iteration']}, {len(meta['joint_names'].split(','))} joints)")
 

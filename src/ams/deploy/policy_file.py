@@ -36,9 +36,17 @@ class PolicyFile:
     action_clip: float
     layout: list[dict]
 
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        """(N, D) float32 observations → (N, J) actions."""
-        return self.session.run(None, {"obs": obs.astype(np.float32)})[0]  # type: ignore
+    def __call__(self, obs: np.ndarray, time_step: int = 0) -> np.ndarray:
+        """(N, D) float32 observations → (N, J) actions. A file with an embedded reference
+        (``ams export --motion``) also takes the frame; its actions do not depend on it."""
+        feed = {"obs": obs.astype(np.float32)}
+        if self.has_reference:
+            feed["time_step"] = np.full((obs.shape[0], 1), time_step, dtype=np.float32)
+        return self.session.run(None, feed)[0]  # type: ignore
+
+    @property
+    def has_reference(self) -> bool:
+        return "ams_reference_clip" in self.metadata
 
     @property
     def history(self) -> int:
