@@ -17,8 +17,15 @@ from ams.task.motions import standing_reference
 
 pytestmark = pytest.mark.slow  # compiling MJWarp's kernels for the CPU takes minutes once
 
-STEPS = 100  # policy steps, 2 s
-QPOS_TOLERANCE = 2e-3  # rad or m after 2 s of contact-rich standing and swaying
+# Warp computes in float32, MuJoCo's C engine in float64. While the contacts stay the same
+# both agree to ~1e-6 (measured: 4e-6 after 1 step; 2e-5 to 2e-4 within the first second
+# of swaying, from run to run); once a contact switches in one engine a few float32
+# roundings earlier than in the other, the difference grows as it would between any two
+# close starts of a contact-rich system (1e-2 after 100 steps). So: close agreement for the
+# first second, the same physical outcome after two.
+EXACT_STEPS, STEPS = 50, 100
+EXACT_TOLERANCE = 1e-3  # rad or m
+OUTCOME_TOLERANCE = 0.03  # m, bodies' world positions after 2 s
 
 
 def _start(robot, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -38,23 +45,23 @@ def test_warp_steps_the_robots_as_the_c_engine_does(g1_23):
         backend.reset(ids, qpos, qvel)
     torch.testing.assert_close(gpu.state.body_pos_w, cpu.state.body_pos_w, atol=1e-5, rtol=0)
     default = torch.tensor(g1_23.default_joint_pos, dtype=torch.float32)
-    worst = 0.0
     for step in range(STEPS):
         sway = 0.15 * np.sin(2 * np.pi * step / 50 + np.arange(n))[:, None]
         targets = default + torch.tensor(sway, dtype=torch.float32)
         for backend in (cpu, gpu):
             backend.set_targets(targets)
             backend.step()
-        worst = max(worst, float(np.abs(gpu.qpos - cpu.qpos).max()))
-    assert worst < QPOS_TOLERANCE
-    a, b = cpu.state, gpu.state
-    torch.testing.assert_close(b.body_pos_w, a.body_pos_w, atol=QPOS_TOLERANCE, rtol=0)
-    torch.testing.assert_close(b.body_lin_vel_w, a.body_lin_vel_w, atol=2e-2, rtol=0)
-    # The feet carry the robot's weight on both engines (contact forces from the solve).
-    feet = list(g1_23.body_index(f) for f in g1_23.foot_bodies)
-    weight = float(g1_23.mass_kg * 9.81)
-    for state in (a, b):
-        assert float(state.contact_force[:, feet].sum(-1).min()) > 0.5 * weight
+        if step < EXACT_STEPS:
+            assert float(np.abs(gpu.qpos - cpu.qpos).max()) < EXACT_TOLERANCE, step
+        if step == EXACT_STEPS - 1:
+            a, b = cpu.state, gpu.state
+            torch.testing.assert_close(b.body_lin_vel_w, a.body_lin_vel_w, atol=1e-2, rtol=0)
+            # The contact forces on the feet, from each engine's own constraint solve.
+            feet = [g1_23.body_index(f) for f in g1_23.foot_bodies]
+            torch.testing.assert_close(b.contact_force[:, feet], a.contact_force[:, feet],
+                                       atol=0.05 * float(g1_23.mass_kg * 9.81), rtol=0)
+    torch.testing.assert_close(gpu.state.body_pos_w, cpu.state.body_pos_w,
+                               atol=OUTCOME_TOLERANCE, rtol=0)
     cpu.close()
     gpu.close()
 

@@ -53,6 +53,8 @@ class MujocoWarpBackend:
         import mujoco_warp as mjw
         import warp as wp
 
+        # Warp's start-up banner and module-load lines would land in `--json` output.
+        wp.config.log_level = wp.LOG_WARNING
         wp.init()
         self._wp, self._mjw = wp, mjw
         self.robot = robot
