@@ -253,7 +253,7 @@ def test_the_best_frame_zero_policy_is_kept_and_evaluated(library, tmp_path):
     assert metrics["groups"]["all"]["success_pct"] == best["success_pct"]
     # A student distilled from the best teacher, not the last, and resumed from the same.
     student = session.new_student(tmp_path / "run", tmp_path / "student",
-                                  teacher_checkpoint="best", **_teacher(max_iterations=1))
+                                  teacher_checkpoint="best", **_small(max_iterations=1))
     meta = RunDir(tmp_path / "student").read_config()
     assert meta["teacher_iteration"] == first_best and meta["teacher_checkpoint"] == "best"
     student.train()
