@@ -321,3 +321,15 @@ def test_the_pelvis_assist_holds_the_robot_up_and_fades_to_nothing(g1_23):
     faded = _pelvis_heights(g1_23, assist=True, scale=0.0)
     assert free.min() < 0.4 and held.min() > 0.6  # sags (the legs are soft), never falls
     np.testing.assert_array_equal(faded, free)
+
+
+def test_each_step_hands_out_its_own_info(g1_23, stand):
+    """An info kept from one step still describes that step after the next one."""
+    env = TrackingEnv(_preset(), g1_23, [stand], num_envs=2, runtime=ONE_THREAD)
+    _, _, _, first = env.step(torch.zeros(2, 23))
+    kept = {k: v.clone() for k, v in first.terms.items()}
+    _, _, _, second = env.step(torch.full((2, 23), 0.5))
+    assert second is not first
+    for name, value in kept.items():
+        assert torch.equal(first.terms[name], value)
+    env.close()

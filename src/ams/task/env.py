@@ -195,19 +195,19 @@ class TrackingEnv:
         tick = time.perf_counter()
         self.backend.step()
         self.physics_s += time.perf_counter() - tick
-        if self.keep_context:  # before this step's resets overwrite it
-            self.info.qpos = self.backend.qpos.copy()
+        # Before this step's resets overwrite it.
+        qpos = self.backend.qpos.copy() if self.keep_context else None
         adaptive = self.adaptive
         proposal = torch.multinomial(adaptive.sampling_probs, self.num_envs, replacement=True,
                                      generator=self.generator)
         draws = torch.rand(self.num_envs, 4 + self.num_actions, generator=self.generator)
         out = self._evaluate(self.spec, self.backend.raw, self.episode, adaptive, proposal,
                              draws, self.keep_context)
-        info = self.info
-        info.terms, info.errors, info.terminations = out.terms, out.errors, out.rules
-        info.time_outs = out.time_out
-        info.context = out.context
-        info.term_means, info.errors_packed = out.term_means, out.errors_packed
+        # A new StepInfo each step: one handed out earlier keeps describing its own step.
+        info = self.info = StepInfo(
+            terms=out.terms, errors=out.errors, terminations=out.rules, time_outs=out.time_out,
+            context=out.context, qpos=qpos, term_means=out.term_means,
+            errors_packed=out.errors_packed)
         self.episode = out.restart.episode
         done_ids = torch.nonzero(out.dones).flatten()
         if len(done_ids):
