@@ -17,7 +17,7 @@ class RslEnv(VecEnv):
         self.env = env
         self.num_envs = env.num_envs
         self.num_actions = env.num_actions
-        self.max_episode_length = env.max_episode_steps
+        self.max_episode_length = env.spec.max_episode_steps
         self.device = "cpu"
         self.cfg: dict[str, Any] = {}
         self._obs = env.reset()

@@ -68,8 +68,7 @@ class TrackingEnv:
         self.generator = torch.Generator().manual_seed(seed)
         self.backend = backend or make_backend(
             runtime.backend, robot, num_envs, decimation=cfg.decimation,
-            per_env_models=cfg.randomization.enabled, threads=runtime.threads,
-            device=runtime.device)
+            per_env_models=cfg.randomization.enabled, threads=runtime.threads)
         self.step_dt = self.backend.step_dt
         self.bodies = tracked_bodies(robot)
         self.bank = MotionBank(clips, robot, self.bodies, fps=1.0 / self.step_dt,
@@ -83,7 +82,6 @@ class TrackingEnv:
         self.spec = build_spec(cfg, robot, self.bank, self.bodies, self.backend.state_from,
                                self.step_dt, delayed=max_delay > 0,
                                randomized=self.randomizer.enabled)
-        self.max_episode_steps = self.spec.max_episode_steps
         # What learning adapts (task/adaptive.py); learn/ changes nothing else of the env.
         self.adaptive = AdaptiveState.initial(self.num_motions, self.spec.initial_sigma(),
                                               int(self.bank.lengths.max()))
@@ -160,10 +158,7 @@ class TrackingEnv:
         fresh[ids] = True
         uniform = torch.rand(self.num_envs, 2 + self.num_actions, generator=self.generator)
         restarted = self._restart(self.spec, fresh, motion, frame, uniform, self.episode)
-        episode = restarted.episode
-        episode.episode_step = torch.where(fresh, torch.zeros_like(episode.episode_step),
-                                           episode.episode_step)
-        self.episode = episode
+        self.episode = restarted.episode
         self._reset_simulation(ids.numpy(), restarted.qpos, restarted.qvel)
         return fresh
 

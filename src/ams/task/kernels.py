@@ -12,7 +12,7 @@ a new episode state rather than changing one.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import torch
@@ -134,11 +134,8 @@ def joint_targets(spec: StepSpec, actions: torch.Tensor, episode: EpisodeState,
         base = base + joint_offset
     return Commanded(
         targets=base + spec.action_scale * applied,
-        episode=EpisodeState(
-            motion=episode.motion, frame=episode.frame, episode_step=episode.episode_step,
-            actions=actions, last_actions=episode.actions, action_queue=queue,
-            history=episode.history, error_sum=episode.error_sum,
-            error_max=episode.error_max))
+        episode=replace(episode, actions=actions, last_actions=episode.actions,
+                        action_queue=queue))
 
 
 def assist_wrench(spec: StepSpec, raw: tuple[torch.Tensor, ...], episode: EpisodeState,
@@ -219,26 +216,21 @@ def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], episode: EpisodeStat
     reset some environment, and observing before the resets would be done twice."""
     frame, episode_step = episode.frame + 1, episode.episode_step + 1
     motion = episode.motion
-    advanced = EpisodeState(
-        motion=motion, frame=frame, episode_step=episode_step, actions=episode.actions,
-        last_actions=episode.last_actions, action_queue=episode.action_queue,
-        history=episode.history, error_sum=episode.error_sum, error_max=episode.error_max)
-    ctx = context(spec, raw, advanced)
+    ctx = context(spec, raw, replace(episode, frame=frame))
     rules = terminations(ctx, spec.cfg.terminations, list(spec.end_effectors),
                          adaptive.termination_scale)
     terminated = torch.stack(list(rules.values())).any(0)
     time_out = (frame >= spec.bank.lengths[motion] - 1) | (episode_step >= spec.max_episode_steps)
     dones = terminated | time_out
     scored = rewards(spec, ctx, terminated, adaptive.sigma, motion)
-    advanced.error_sum = episode.error_sum + ctx.body_deviation
-    advanced.error_max = torch.maximum(episode.error_max, ctx.body_deviation)
+    advanced = replace(episode, frame=frame, episode_step=episode_step,
+                       error_sum=episode.error_sum + ctx.body_deviation,
+                       error_max=torch.maximum(episode.error_max, ctx.body_deviation))
     finished = torch.stack([motion.float(), terminated.float(), advanced.error_sum,
                             advanced.error_max, episode_step.float(), frame.float()], dim=1)
     start = spec.bank.start_frame(proposal, draws[:, 0], draws[:, 1], adaptive.start_probs,
                                   adaptive.start_bin_frames)
     restarted = restart(spec, dones, proposal, start, draws[:, 2:], advanced)
-    restarted.episode.episode_step = torch.where(dones, torch.zeros_like(episode_step),
-                                                 episode_step)
     return Evaluation(
         context=ctx if keep_context else None, rewards=scored.total, terms=scored.terms,
         errors=scored.errors, rules=rules, terminated=terminated,
@@ -261,8 +253,8 @@ def restart(spec: StepSpec, fresh: torch.Tensor, new_motion: torch.Tensor,
     """Reference state initialisation of the ``fresh`` environments: the reference's root
     and joints at (new_motion, new_frame), with noise from ``uniform`` draws in [0, 1)
     mapped to [-1, 1] and scaled by the config on root xy (columns 0-1) and joints (the
-    rest), and their episode buffers cleared (actions, queue, error statistics; the step
-    counter and the history are the caller's: `evaluate` and `observe` set them)."""
+    rest), and their episode buffers cleared (step counter, actions, queue, error
+    statistics; the history is `observe`'s, which sees the fresh rows)."""
     cmd = spec.cfg.command
     bank = spec.bank
     noise = 2 * uniform - 1
@@ -277,11 +269,12 @@ def restart(spec: StepSpec, fresh: torch.Tensor, new_motion: torch.Tensor,
     ang_local = rotate_inverse(quat_to_matrix(root_quat), bank.root_ang_vel_w[i])
     qvel = torch.cat([bank.root_lin_vel_w[i], ang_local, bank.joint_vel[i]], dim=1).double()
     keep = (~fresh).float()
-    return Restart(qpos=qpos, qvel=qvel, episode=EpisodeState(
-        motion=torch.where(fresh, new_motion, episode.motion),
+    return Restart(qpos=qpos, qvel=qvel, episode=replace(
+        episode, motion=torch.where(fresh, new_motion, episode.motion),
         frame=torch.where(fresh, new_frame, episode.frame),
-        episode_step=episode.episode_step, actions=episode.actions * keep[:, None],
+        episode_step=torch.where(fresh, torch.zeros_like(episode.episode_step),
+                                 episode.episode_step),
+        actions=episode.actions * keep[:, None],
         last_actions=episode.last_actions * keep[:, None],
         action_queue=episode.action_queue * keep[None, :, None],
-        history=episode.history, error_sum=episode.error_sum * keep,
-        error_max=episode.error_max * keep))
+        error_sum=episode.error_sum * keep, error_max=episode.error_max * keep))
