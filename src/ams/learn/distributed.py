@@ -7,7 +7,8 @@ shaping and the failure bins behind the start frames are summed over ranks befor
 update, so every rank computes the same probabilities and σ tables, equal to what one
 process computes from the pooled statistics. The frame-0 evaluation needs no exchange:
 it is deterministic and every rank holds the same weights. Only rank 0 writes the run
-folder. Gloo on the CPU (tests run two processes here), NCCL on CUDA.
+folder. The process group is gloo: the task and the update run on the CPU (tests run two
+processes here).
 """
 
 from __future__ import annotations

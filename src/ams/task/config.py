@@ -185,17 +185,12 @@ class Runtime:
     threads: int | None = None  # physics threads; None: every core
     # The simulator: "cpu" (MuJoCo's C engine on a thread pool, the default) or "warp"
     # (MuJoCo Warp, all environments as the worlds of one model; ams.sim.mujoco_warp).
+    # Warp runs on the CPU device here: the task's torch maths are on the CPU, and a CUDA
+    # device needs them there as well (not built yet).
     backend: str = "cpu"
-    device: str = "cpu"  # Warp's device for "warp"; the task's torch maths stay on the CPU
 
     def __post_init__(self) -> None:
         check_choice("runtime.backend", self.backend, SIM_BACKENDS)
-        if self.device != "cpu":
-            from ams.errors import AmsError
-
-            raise AmsError(f"runtime.device {self.device!r}: the task's torch maths run on "
-                           "the CPU, so the simulator does too (a CUDA device needs the task "
-                           "there as well, which is not built yet)")
 
 
 SIM_BACKENDS = ("cpu", "warp")
