@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 AMS := $(VENV)/bin/ams
 PIP := $(PY) -m pip --disable-pip-version-check -q
 
-.PHONY: setup dev browser demo test test-fast lint typecheck clean
+.PHONY: setup dev robot browser demo test test-fast lint typecheck clean
 
 # Build .venv with the project (torch first: the CPU build 2.13.0 that pip finds on this disk).
 setup: $(VENV)/.setup-done
@@ -22,7 +22,13 @@ dev: $(VENV)/.dev-done
 
 $(VENV)/.dev-done: $(VENV)/.setup-done
 	$(PIP) install -e '.[dev]'
+	$(AMS) robot setup
 	touch $@
+
+# The real-G1 bridge's CycloneDDS 0.10.2 (Debian's libraries into the cache, the binding
+# built against them; no root). `make test` does it too: the bridge's tests need it.
+robot: setup
+	$(AMS) robot setup
 
 # Debian's Chromium for the viewer's browser test (Playwright drives it; its own browser
 # download does not work offline). Needs root or sudo for apt-get.

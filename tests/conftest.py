@@ -59,3 +59,41 @@ def run_ams(*args: str) -> subprocess.CompletedProcess:
     """The real `ams` command in a subprocess, as a user runs it."""
     return subprocess.run([sys.executable, "-m", "ams.cli", *map(str, args)],
                           capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="session")
+def runs(tmp_path_factory, g1_23):
+    """A 2-iteration teacher and student on standing clips, the student exported (the
+    deployment tests' policy: residual actions near zero keep the robot standing)."""
+    from ams.learn import session
+    from ams.motion.library import Library
+    from ams.task.motions import standing_reference
+
+    root = tmp_path_factory.mktemp("deploy")
+    lib = Library(root / "lib")
+    lib.add(standing_reference(g1_23, 1.0))
+    balance = standing_reference(g1_23, 0.8)
+    balance.name, balance.source, balance.support_foot = "balance", "synthetic", "left"
+    lib.add(balance, "test")
+    lib.save()
+    small = {"num_envs": 4, "max_iterations": 2, "seed": 1}
+    session.new_teacher("ams", root / "lib", root / "teacher", compile=False, **small).train()
+    session.new_student(root / "teacher", root / "student", **small).train()
+    assert run_ams("export", root / "student", "--out", root / "student.onnx").returncode == 0
+    # The same student with its last layer zeroed: residual actions of exactly 0, so PD
+    # replays the reference (a 2-iteration policy is no tracker; this one stands for 1 s).
+    import shutil
+
+    import torch
+
+    shutil.copytree(root / "student", root / "student_zero")
+    checkpoint = root / "student_zero" / "checkpoints" / "latest.pt"
+    state = torch.load(checkpoint, weights_only=False)
+    last = max(k for k in state["algorithm"]["student_state_dict"] if k.startswith("mlp."))
+    layer = last.rsplit(".", 1)[0]
+    for name in ("weight", "bias"):
+        state["algorithm"]["student_state_dict"][f"{layer}.{name}"].zero_()
+    torch.save(state, checkpoint)
+    assert run_ams("export", root / "student_zero", "--out",
+                   root / "student_zero.onnx").returncode == 0
+    return root

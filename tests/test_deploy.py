@@ -13,32 +13,14 @@ from ams.deploy.play import Player
 from ams.deploy.policy_file import load_policy_file
 from ams.evaluate.policy import Policy
 from ams.evaluate.rollout import evaluation_task
-from ams.learn import session
 from ams.learn.config import config_from_run
 from ams.learn.rundir import RunDir
 from ams.motion.library import Library
 from ams.task.env import TrackingEnv
-from ams.task.motions import standing_reference
 
 from .conftest import run_ams
 
 pytestmark = pytest.mark.slow  # real PPO and DAgger runs and CLI subprocesses
-
-
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory, g1_23):
-    root = tmp_path_factory.mktemp("deploy")
-    lib = Library(root / "lib")
-    lib.add(standing_reference(g1_23, 1.0))
-    balance = standing_reference(g1_23, 0.8)
-    balance.name, balance.source, balance.support_foot = "balance", "synthetic", "left"
-    lib.add(balance, "test")
-    lib.save()
-    small = {"num_envs": 4, "max_iterations": 2, "seed": 1}
-    session.new_teacher("ams", root / "lib", root / "teacher", compile=False, **small).train()
-    session.new_student(root / "teacher", root / "student", **small).train()
-    assert run_ams("export", root / "student", "--out", root / "student.onnx").returncode == 0
-    return root
 
 
 def test_export_is_one_file_with_the_metadata_deployments_read(runs, g1_23):

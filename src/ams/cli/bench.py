@@ -73,3 +73,28 @@ def bench_train_command(
                   f"{result['ratio']:.2f} (goal {result['goal_ratio']}); an iteration "
                   f"{result['iteration_s']:.2f} s: {shares}; physics in the loop "
                   f"x{result['physics_in_loop_factor']:.2f} its bare time")
+
+
+@bench_app.command("deploy")
+def bench_deploy_command(
+    policy: Annotated[Path, typer.Argument(help="An .onnx file written by ams export.")],
+    motion: Annotated[Path | None, typer.Option(
+        "--motion", help="Clip to track (default: standing for --seconds).")] = None,
+    seconds: Annotated[float, typer.Option(help="Standing clip length.", min=1.0)] = 10.0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Controller loop latency and command/state rates on loopback against ams robot sim."""
+    from ams.bridge.bench import bench_deploy
+    from ams.motion.clip import load_clip
+
+    result = bench_deploy(policy, load_clip(motion) if motion else None, seconds)
+    if as_json:
+        print(json.dumps(result))
+        return
+    loop, inference = result["loop"], result["inference"]
+    console.print(f"loop p50 {loop['p50_ms']:.2f} ms, p99 {loop['p99_ms']:.2f} ms (policy "
+                  f"inference alone p50 {inference['p50_ms']:.2f} ms, ratio "
+                  f"{result['loop_over_inference_p50']:.1f}); commands "
+                  f"{result['command_hz']:.1f} Hz of {result['command_target_hz']:.0f} "
+                  f"({result['command_ratio']:.2f}), states {result['state_hz']:.0f} Hz of "
+                  f"{result['state_target_hz']:.0f} ({result['state_ratio']:.2f})")

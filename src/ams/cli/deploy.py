@@ -55,3 +55,33 @@ def play(
         console.print(f"{group}: success {values['success_pct']:.0f} % of "
                       f"{values['motions']} clips, g-MPJPE {values['g_mpjpe_mm']:.0f} mm, "
                       f"MPJPE {values['mpjpe_mm']:.0f} mm")
+
+
+def deploy(
+    policy: Annotated[Path, typer.Argument(help="An .onnx file written by ams export.")],
+    motion: Annotated[Path | None, typer.Option("--motion", help="The clip to track.")] = None,
+    interface: Annotated[str, typer.Option(help="Network interface to the robot.")] = "lo",
+    domain: Annotated[int, typer.Option(help="DDS domain (the real G1: 0; ams robot sim: "
+                                             "1).")] = 1,
+    motor_map: Annotated[str, typer.Option(
+        help="g1-29 (the real G1) or contiguous (Unitree's 23-DoF MuJoCo model).")] = "g1-29",
+    auto_start: Annotated[bool, typer.Option(
+        help="Advance zero torque → damping → pose → policy by time, without keys.")] = False,
+    watchdog: Annotated[float, typer.Option(help="Seconds without a valid state before "
+                                                 "damping.")] = 0.1,
+    log: Annotated[Path | None, typer.Option(help="Write the run's summary here (JSON).")] = None,
+) -> None:
+    """Drive a G1 (or ams robot sim) with an exported student: zero torque → damping → move
+    to the clip's first pose → policy at 50 Hz → damping, with the safety checks."""
+    from ams.bridge.controller import DeployConfig
+    from ams.bridge.run import run_deploy
+    from ams.motion.clip import load_clip
+
+    clip = load_clip(motion) if motion is not None else None
+    cfg = DeployConfig(domain=domain, interface=interface, motor_map=motor_map,
+                       auto_start=auto_start, watchdog_s=watchdog, log=log)
+    summary = run_deploy(policy, clip, cfg, progress=console.print)
+    console.print(f"{summary['phase']}: {summary['frames_run']} frames, fault "
+                  f"{summary['fault']}, {summary['crc_dropped']} bad CRCs, commands "
+                  f"{summary['command_hz']:.1f} Hz, states {summary['state_hz']:.0f} Hz, "
+                  f"loop p99 {summary['loop']['p99_ms']:.2f} ms")

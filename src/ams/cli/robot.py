@@ -58,3 +58,42 @@ def robot_info(
     console.print(table)
     console.print(f"mass {info['mass_kg']:.2f} kg · feet {info['foot_bodies']} · "
                   f"{len(info['body_names'])} bodies · scene {info['mjcf_path']}")
+
+
+@robot_app.command("setup")
+def robot_setup() -> None:
+    """Install the bridge's CycloneDDS 0.10.2 (Debian's libraries unpacked into the asset
+    cache, no root; the Python binding of the same version built against them)."""
+    from ams.bridge import dds
+
+    console.print(f"CycloneDDS {dds.CYCLONEDDS_VERSION}: {dds.setup()}")
+
+
+@robot_app.command("sim")
+def robot_sim(
+    robot: RobotOpt = DEFAULT_ROBOT,
+    domain: Annotated[int, typer.Option(help="DDS domain (Unitree's simulator uses 1).")] = 1,
+    interface: Annotated[str, typer.Option(help="Network interface.")] = "lo",
+    motor_map: Annotated[str, typer.Option(
+        help="g1-29 (the real G1's motor slots) or contiguous (Unitree's 23-DoF MuJoCo "
+             "model).")] = "g1-29",
+    band: Annotated[float | None, typer.Option(
+        help="Seconds the elastic band holds the pelvis after the first stiff command "
+             "(0: no band; default 3: the policy's start under ams deploy --auto-start).")] = None,
+    duration: Annotated[float | None, typer.Option(help="Stop after SEC seconds.")] = None,
+    record: Annotated[Path | None, typer.Option(
+        help="Write body positions, foot forces and times here (.npz).")] = None,
+    bad_crc_every: Annotated[int, typer.Option(
+        help="Fault injection: corrupt the CRC of every k-th state (0: never).")] = 0,
+) -> None:
+    """A MuJoCo G1 speaking the robot's low-level protocol: LowState_ on rt/lowstate, LowCmd_
+    from rt/lowcmd (CRC checked, PD at the physics rate), in real time."""
+    from ams.bridge.robot_sim import RobotSimConfig, run_robot_sim
+    from ams.robot import load_robot
+
+    cfg = RobotSimConfig(domain=domain, interface=interface, motor_map=motor_map,
+                         duration_s=duration, record=record, bad_crc_every=bad_crc_every)
+    if band is not None:
+        cfg.band_s = band
+    summary = run_robot_sim(load_robot(robot), cfg, progress=console.print)
+    console.print(json.dumps(summary))

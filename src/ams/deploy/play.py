@@ -12,23 +12,17 @@ import mujoco
 import numpy as np
 
 from ams.deploy.layout import layout_size
+from ams.deploy.observation import Reference, StudentObservation, quat_matrices
 from ams.deploy.policy_file import PolicyFile, check_robot
 from ams.errors import AmsError
 from ams.evaluate.metrics import Rollout
 from ams.motion.clip import Clip
-from ams.motion.quat import wxyz_to_xyzw
 from ams.robot import Robot
 from ams.robot.model import derive_after_substeps
 from ams.task.config import ObservationConfig
 
 # Measured foot contact, for the contact-mismatch metric: the task's own threshold.
 CONTACT_THRESHOLD_N = ObservationConfig().contact_threshold_n
-
-
-def _mat(quat_wxyz: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_quat(wxyz_to_xyzw(quat_wxyz)).as_matrix()
 
 
 class Player:
@@ -58,6 +52,7 @@ class Player:
         self.anchor = robot.body_index(policy.anchor_body)
         self.feet = [robot.body_index(b) for b in robot.foot_bodies]
         self.obs_size = layout_size(policy.layout)
+        self.observation = StudentObservation(policy)
 
     def reset(self, clip: Clip) -> np.ndarray:
         m, d = self.model, self.data
@@ -67,14 +62,13 @@ class Player:
         d.qpos[3:7] = clip.root_quat[0]
         d.qpos[self.qadr] = np.clip(clip.joint_pos[0], low, high)
         d.qvel[:3] = clip.body_lin_vel_w[0, 0]
-        d.qvel[3:6] = _mat(clip.root_quat[0]).T @ clip.body_ang_vel_w[0, 0]
+        d.qvel[3:6] = quat_matrices(clip.root_quat[0]).T @ clip.body_ang_vel_w[0, 0]
         d.qvel[self.vadr] = clip.joint_vel[0]
         derive_after_substeps(self.model, self.data)
         self.clip, self.frame = clip, 0
-        self.ref_rot = _mat(clip.body_quat_w.reshape(-1, 4)).reshape(clip.frames, -1, 3, 3)
+        self.reference = Reference(clip, self.anchor)  # the robot starts on the clip: no turn
         self.action = np.zeros(len(self.policy.joint_names))
-        prop = self._proprioception()
-        self.history = np.tile(prop, (self.policy.history, 1))
+        self.observation.start(self._proprioception())
         obs = self._observation()
         if obs.shape[1] != self.obs_size:
             raise AmsError(f"{self.policy.path}: its observation layout has {self.obs_size} "
@@ -84,21 +78,12 @@ class Player:
     def _proprioception(self) -> np.ndarray:
         d = self.data
         root = d.xmat[1].reshape(3, 3)
-        ang_world = d.cvel[1, :3]
-        return np.concatenate([d.qpos[self.qadr] - self.policy.default_joint_pos,
-                               d.qvel[self.vadr], root.T @ ang_world, -root[2, :],
-                               self.action])
+        return self.observation.proprioception(d.qpos[self.qadr], d.qvel[self.vadr], root,
+                                               root.T @ d.cvel[1, :3], self.action)
 
     def _observation(self) -> np.ndarray:
-        c, f = self.clip, self.frame
-        anchor_rot = self.data.xmat[self.anchor + 1].reshape(3, 3)
-        ref_anchor = self.ref_rot[f, self.anchor]
-        rel = anchor_rot.T @ ref_anchor
-        ref_root = self.ref_rot[f, 0]
-        reference = np.concatenate([c.joint_pos[f], rel[:, :2].T.reshape(6),
-                                    ref_root.T @ c.body_lin_vel_w[f, 0],
-                                    ref_root.T @ c.body_ang_vel_w[f, 0]])
-        return np.concatenate([self.history.reshape(-1), reference])[None].astype(np.float32)
+        return self.observation.vector(self.reference, self.frame,
+                                       self.data.xmat[self.anchor + 1].reshape(3, 3))
 
     def step(self, obs: np.ndarray) -> np.ndarray:
         """One control period: the policy's action → PD targets → physics → next obs."""
@@ -111,7 +96,7 @@ class Player:
         mujoco.mj_step(self.model, self.data, self.decimation)
         derive_after_substeps(self.model, self.data)
         self.frame, self.action = nxt, action
-        self.history = np.concatenate([self.history[1:], self._proprioception()[None]])
+        self.observation.push(self._proprioception())
         return self._observation()
 
     # -- what evaluation records ----------------------------------------------------------

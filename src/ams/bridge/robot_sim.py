@@ -1,0 +1,204 @@
+"""`ams robot sim`: a MuJoCo G1 that speaks the real robot's low-level protocol, so the
+deployment controller is tested against the same messages it will meet on the robot.
+
+Each physics step (the training's 200 Hz) it applies the newest valid LowCmd_ as the motor
+drivers do (torque = kp·(q* − q) + kd·(dq* − dq) + τ, through MuJoCo's position actuators,
+so the damping is integrated implicitly as in training), steps in real time and publishes
+LowState_ (IMU quaternion, gyroscope, accelerometer, the 35 motor slots, tick, CRC). An
+elastic band can hold the pelvis while the controller brings the robot to its pose.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ams.atomic import atomic_write
+from ams.bridge import protocol
+from ams.robot import Robot
+from ams.robot.model import derive_after_substeps
+
+
+@dataclass
+class RobotSimConfig:
+    domain: int = protocol.DEFAULT_DOMAIN
+    interface: str = "lo"
+    motor_map: str = protocol.DEFAULT_MOTOR_MAP
+    # The band carries the robot's weight and holds the pelvis upright where it stands, feet
+    # on the floor, until this long after the first command with stiffness, then lets go
+    # over ``band_fade_s``. `ams deploy --auto-start` moves to its pose for 2 s and holds it
+    # for 1 s, so the band lets go as the policy starts: PD on a pose alone does not keep
+    # the G1 up for long (the zero-action policy falls within 3 s in `ams play` as well).
+    # 0 turns the band off.
+    band_s: float = 3.0
+    band_fade_s: float = 0.0
+    band_lift_m: float = 0.0  # hold the pelvis this much higher (feet off the floor)
+    band_stiffness: float = 1000.0  # N/m; N·m/rad about the upright
+    # N·s/m; N·m·s/rad. Explicit forces: 200 N·m·s/rad on the pelvis diverged at 200 Hz.
+    band_damping: float = 100.0
+    band_angular_damping: float = 30.0
+    duration_s: float | None = None  # stop after this many seconds (None: until a signal)
+    bad_crc_every: int = 0  # fault injection for tests: corrupt every k-th LowState_ CRC
+    record: Path | None = None  # body positions, foot forces and times, as .npz
+
+
+class RobotSim:
+    """One G1 in MuJoCo, its motors driven by LowCmd_ records."""
+
+    def __init__(self, robot: Robot, cfg: RobotSimConfig):
+        self.robot, self.cfg = robot, cfg
+        self.model = mujoco.MjModel.from_xml_path(str(robot.mjcf_path))
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("default").id)
+        derive_after_substeps(self.model, self.data)
+        self.slots = protocol.motor_indices(robot.joint_names, cfg.motor_map)
+        self.qadr = robot.qpos_adr
+        self.vadr = self.model.jnt_dofadr[self.model.actuator_trnid[:, 0]]
+        self.feet = [robot.body_index(b) + 1 for b in robot.foot_bodies]
+        self.anchor = self.data.qpos[:3] + np.array([0.0, 0.0, cfg.band_lift_m])
+        if cfg.band_s > 0:
+            self.data.qpos[:3] = self.anchor
+            derive_after_substeps(self.model, self.data)
+        self.band_release: float | None = None  # sim time the band lets go
+        self.tau = np.zeros(robot.num_dof)
+        self.kp = np.zeros(robot.num_dof)
+        self.kd = np.zeros(robot.num_dof)
+        self.enabled = np.zeros(robot.num_dof, dtype=bool)
+        self.apply(np.zeros((), protocol.LOW_CMD))  # zero torque until told otherwise
+        self.state = np.zeros((), protocol.LOW_STATE)
+        self.published = 0
+
+    def apply(self, cmd: np.ndarray) -> None:
+        """Motor commands of the robot's joints (other slots are ignored, as on a 23-DoF G1)."""
+        motor = cmd["motor_cmd"][self.slots]
+        self.enabled = motor["mode"] == protocol.MODE_ENABLE
+        on = self.enabled.astype(float)
+        self.kp, self.kd = motor["kp"] * on, motor["kd"] * on
+        m = self.model
+        m.actuator_gainprm[:, 0] = self.kp
+        m.actuator_biasprm[:, 1] = -self.kp
+        m.actuator_biasprm[:, 2] = -self.kd
+        self.data.ctrl[:] = motor["q"]
+        self.tau = (motor["tau"] + self.kd * motor["dq"]) * on
+        if self.band_release is None and self.cfg.band_s > 0 and np.any(self.kp > 0):
+            self.band_release = self.data.time + self.cfg.band_s
+
+    def band_share(self) -> float:
+        """1 while the band holds, falling to 0 over the fade, 0 after (and with no band)."""
+        if self.cfg.band_s <= 0:
+            return 0.0
+        if self.band_release is None:
+            return 1.0
+        fade = max(self.cfg.band_fade_s, 1e-9)
+        return float(np.clip((self.band_release + fade - self.data.time) / fade, 0.0, 1.0))
+
+    def _band(self) -> None:
+        d, c = self.data, self.cfg
+        share = self.band_share()
+        d.xfrc_applied[1] = 0.0
+        if share == 0.0:
+            return
+        weight = self.robot.mass_kg * -self.model.opt.gravity  # the band carries it
+        d.xfrc_applied[1, :3] = share * (weight + c.band_stiffness * (self.anchor - d.qpos[:3])
+                                         - c.band_damping * d.qvel[:3])
+        up = d.xmat[1].reshape(3, 3)[:, 2]
+        d.xfrc_applied[1, 3:] = share * (c.band_stiffness * np.cross(up, [0.0, 0.0, 1.0])
+                                         - c.band_angular_damping * d.cvel[1, :3])
+
+    def step(self) -> None:
+        d = self.data
+        d.qfrc_applied[:] = 0.0
+        d.qfrc_applied[self.vadr] = self.tau
+        self._band()
+        mujoco.mj_step(self.model, d)
+        derive_after_substeps(self.model, d)
+
+    def fill_state(self) -> np.ndarray:
+        """The LowState_ record of the current physics state, CRC sealed."""
+        m, d, s = self.model, self.data, self.state
+        imu = s["imu_state"]
+        quat = d.qpos[3:7]
+        imu["quaternion"] = quat  # w, x, y, z as the G1's IMU reports it
+        imu["gyroscope"] = d.qvel[3:6]  # the free joint's angular velocity: pelvis frame
+        acc = np.zeros(6)
+        mujoco.mj_objectAcceleration(m, d, mujoco.mjtObj.mjOBJ_BODY, 1, acc, 1)
+        imu["accelerometer"] = acc[3:]  # specific force in the pelvis frame (gravity in)
+        from scipy.spatial.transform import Rotation
+
+        imu["rpy"] = Rotation.from_quat(np.r_[quat[1:], quat[0]]).as_euler("xyz")
+        motors = s["motor_state"]
+        motors["mode"][self.slots] = self.enabled
+        motors["q"][self.slots] = d.qpos[self.qadr]
+        motors["dq"][self.slots] = d.qvel[self.vadr]
+        motors["tau_est"][self.slots] = d.actuator_force + self.tau
+        s["tick"] = int(round(d.time * 1000)) & 0xFFFFFFFF
+        protocol.seal(s)
+        self.published += 1
+        if self.cfg.bad_crc_every and self.published % self.cfg.bad_crc_every == 0:
+            s["crc"] ^= 0x1
+        return s
+
+    def foot_forces(self) -> np.ndarray:
+        return np.linalg.norm(self.data.cfrc_ext[self.feet, 3:], axis=-1)
+
+
+def run_robot_sim(robot: Robot, cfg: RobotSimConfig, progress=print) -> dict:
+    """Serve the robot in real time until the duration ends or SIGINT/SIGTERM; a summary."""
+    from ams.bridge import messages
+
+    sim = RobotSim(robot, cfg)
+    link = messages.Link(cfg.domain, cfg.interface, protocol.LOWSTATE_TOPIC,
+                         messages.LowState_, protocol.LOWCMD_TOPIC, messages.LowCmd_)
+    stop = {"now": False}
+
+    def on_signal(*_):
+        stop["now"] = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    dt = sim.model.opt.timestep
+    counts = {"commands": 0, "crc_dropped": 0, "states": 0, "late_steps": 0}
+    times, bodies, forces = [], [], []
+    progress(f"robot sim: {robot.name}, domain {cfg.domain} on {cfg.interface}, "
+             f"{1 / dt:.0f} Hz, motor map {cfg.motor_map}")
+    start = time.monotonic()
+    deadline = start
+    while not stop["now"]:
+        newest = None
+        for message in link.take():
+            rec = messages.cmd_from_message(message)
+            if protocol.crc_ok(rec):
+                newest = rec
+                counts["commands"] += 1
+            else:
+                counts["crc_dropped"] += 1
+        if newest is not None:
+            sim.apply(newest)
+        sim.step()
+        link.write(messages.state_to_message(sim.fill_state()))
+        counts["states"] += 1
+        now = time.monotonic()
+        if cfg.record is not None:
+            times.append(now)
+            bodies.append(sim.data.xpos[1:].copy())
+            forces.append(sim.foot_forces())
+        if cfg.duration_s is not None and now - start >= cfg.duration_s:
+            break
+        deadline += dt
+        if deadline > now:
+            time.sleep(deadline - now)
+        else:
+            counts["late_steps"] += 1
+            deadline = now  # behind: do not try to catch up in a burst
+    elapsed = time.monotonic() - start
+    summary = {**counts, "seconds": elapsed, "state_hz": counts["states"] / max(elapsed, 1e-9)}
+    if cfg.record is not None and times:
+        with atomic_write(cfg.record) as handle:
+            np.savez(handle, time=np.array(times), body_pos=np.stack(bodies),
+                     foot_force=np.stack(forces), body_names=np.array(robot.body_names))
+    return summary

@@ -1,0 +1,122 @@
+"""The controller's real-time loop on DDS: `ams deploy` and `ams bench deploy`."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import select
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ams.atomic import write_text_atomic
+from ams.bridge import protocol
+from ams.bridge.controller import Controller, DeployConfig, Phase
+from ams.deploy.policy_file import load_policy_file
+from ams.motion.clip import Clip
+from ams.robot import load_robot
+
+
+@contextlib.contextmanager
+def _keys(enabled: bool):
+    """Single key presses from a terminal, without Enter (nothing when not a terminal)."""
+    if not enabled or not sys.stdin.isatty():
+        yield lambda: None
+        return
+    import termios
+    import tty
+
+    fd = sys.stdin.fileno()
+    saved = termios.tcgetattr(fd)
+    tty.setcbreak(fd)
+
+    def read() -> str | None:
+        ready, _, _ = select.select([sys.stdin], [], [], 0)
+        return sys.stdin.read(1).lower() if ready else None
+
+    try:
+        yield read
+    finally:
+        termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+
+
+def percentiles_ms(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"p50_ms": float("nan"), "p99_ms": float("nan")}
+    v = np.array(values) * 1000
+    return {"p50_ms": float(np.percentile(v, 50)), "p99_ms": float(np.percentile(v, 99))}
+
+
+def run_deploy(policy_path: Path, clip: Clip | None, cfg: DeployConfig,
+               max_s: float | None = None, progress=print) -> dict:
+    """Run the controller until done, a key q, a signal or ``max_s``; the summary."""
+    from ams.bridge import messages
+
+    policy = load_policy_file(policy_path)
+    robot = load_robot(policy.robot)
+    ctl = Controller(policy, robot, clip, cfg)  # refuses a mismatched policy before any I/O
+    link = messages.Link(cfg.domain, cfg.interface, protocol.LOWCMD_TOPIC, messages.LowCmd_,
+                         protocol.LOWSTATE_TOPIC, messages.LowState_)
+    stop = {"now": False}
+    signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
+    period = policy.control_period_s
+    compute, sends, receipts = [], [], []
+    state = None
+    started = time.monotonic()
+    deadline = started
+    phase = ctl.phase
+    progress(f"deploy {policy_path.name} on {robot.name}: domain {cfg.domain}, "
+             f"{cfg.interface}, motor map {cfg.motor_map}"
+             + ("" if cfg.auto_start else "; keys: s start, p policy, d damping, q quit"))
+    with _keys(not cfg.auto_start) as key:
+        while not stop["now"] and ctl.phase != Phase.DONE:
+            now = time.monotonic()
+            for message in link.take():
+                measured = ctl.measure(messages.state_from_message(message), now)
+                if measured is not None:
+                    state = measured
+                    receipts.append(now)
+            pressed = key()
+            if pressed:
+                ctl.request(pressed, now, state)
+            if state is None and now - started > cfg.wait_state_s:
+                ctl.enter(Phase.DONE, now, f"no state within {cfg.wait_state_s:g} s")
+                break
+            link.write(messages.cmd_to_message(ctl.tick(now, state)))
+            ctl.events.commands += 1
+            sends.append(time.monotonic())
+            compute.append(sends[-1] - now)
+            if ctl.phase != phase:
+                phase = ctl.phase
+                progress(f"{now - started:6.2f} s  {phase.value}: "
+                         f"{ctl.events.transitions[-1][2]}")
+            if max_s is not None and now - started > max_s:
+                break
+            deadline += period
+            pause = deadline - time.monotonic()
+            if pause > 0:
+                time.sleep(pause)
+            else:
+                deadline = time.monotonic()
+    e = ctl.events
+    elapsed = time.monotonic() - started
+    summary = {
+        "policy": str(policy_path), "clip": clip.name if clip is not None else None,
+        "phase": ctl.phase.value, "fault": e.fault, "transitions": e.transitions,
+        "frames_run": ctl.frame, "crc_dropped": e.crc_dropped, "states": e.states,
+        "commands": e.commands, "seconds": elapsed,
+        "command_hz": e.commands / max(elapsed, 1e-9),
+        "state_hz": _rate(receipts), "loop": percentiles_ms(compute),
+        "command_period": percentiles_ms(list(np.diff(sends))),
+        "yaw": e.yaw, "policy_ticks": e.policy_ticks,
+    }
+    if cfg.log is not None:
+        write_text_atomic(cfg.log, json.dumps(summary) + "\n")
+    return summary
+
+
+def _rate(times: list[float]) -> float:
+    return (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 else 0.0

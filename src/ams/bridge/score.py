@@ -1,0 +1,42 @@
+"""The paper's metrics for a run through `ams robot sim`: the robot's recorded bodies, matched
+by time to the frames the controller stepped, against the clip turned and moved to where the
+robot stood when the policy started (the student sees no world position, so it tracks the
+clip relative to its start)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ams.deploy.observation import rotation_z
+from ams.evaluate.metrics import Rollout, RolloutMetrics, evaluate_rollout
+from ams.motion.clip import Clip
+from ams.task.config import ObservationConfig
+
+
+def score_run(record: dict, summary: dict, clip: Clip, body_names: list[str],
+              tracked: list[str], feet: tuple[str, str]) -> RolloutMetrics:
+    """``record``: the robot sim's .npz arrays; ``summary``: `run_deploy`'s summary."""
+    ticks = np.array(summary["policy_ticks"], dtype=float)  # (K, 2): state time, frame
+    if len(ticks) < 2:
+        raise ValueError("the policy never ran: nothing to score")
+    times = record["time"]
+    # The state one period after the last command is the clip's last frame.
+    period = float(np.median(np.diff(ticks[:, 0])))
+    at = np.r_[ticks[:, 0], ticks[-1, 0] + period]
+    frames = np.r_[ticks[:, 1], min(ticks[-1, 1] + 1, clip.frames - 1)].astype(int)
+    rows = np.clip(np.searchsorted(times, at, side="right") - 1, 0, len(times) - 1)
+    index = [body_names.index(b) for b in tracked]
+    foot = [body_names.index(f) for f in feet]
+    body = record["body_pos"][rows]  # (K, B, 3)
+    turn = rotation_z(summary["yaw"])
+    ref = clip.body_pos_w[frames] @ turn.T
+    ref += (body[0, 0] - ref[0, 0]) * np.array([1.0, 1.0, 0.0])  # start where the robot is
+    dt = np.diff(times[rows])[:, None, None]
+    foot_pos = body[:, foot]
+    foot_vel = np.diff(foot_pos, axis=0) / np.maximum(dt, 1e-6)
+    threshold = ObservationConfig().contact_threshold_n
+    # Frame 0 is where both start; the metrics count the frames after it, as ams play does.
+    return evaluate_rollout(Rollout(
+        name=clip.name, source=clip.source, split="robot-sim", body_pos=body[1:, index],
+        ref_body_pos=ref[1:, index], contacts=record["foot_force"][rows][1:] > threshold,
+        ref_contacts=clip.contacts[frames][1:], foot_vel=foot_vel))

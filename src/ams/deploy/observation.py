@@ -1,0 +1,84 @@
+"""The student's observation from what a robot measures, in the ONNX file's layout: shared by
+`ams play` (MuJoCo state) and `ams deploy` (LowState_ messages), so both feed the policy the
+same vector the training code built (a test holds them equal)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ams.deploy.policy_file import PolicyFile
+from ams.motion.clip import Clip
+from ams.motion.quat import wxyz_to_xyzw
+
+
+def quat_matrices(quat_wxyz: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    flat = quat_wxyz.reshape(-1, 4)
+    return Rotation.from_quat(wxyz_to_xyzw(flat)).as_matrix().reshape(*quat_wxyz.shape[:-1],
+                                                                       3, 3)
+
+
+def yaw_of(rot: np.ndarray) -> float:
+    """Heading of a rotation matrix: the angle of its x axis in the floor plane."""
+    return float(np.arctan2(rot[1, 0], rot[0, 0]))
+
+
+def rotation_z(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class Reference:
+    """A clip as the student reads it, turned about the vertical by ``yaw`` (a robot starts
+    facing wherever it stands; the student sees only the reference relative to itself, so
+    turning the whole clip to the robot's heading changes nothing else)."""
+
+    def __init__(self, clip: Clip, anchor: int, yaw: float = 0.0):
+        turn = rotation_z(yaw)
+        rot = quat_matrices(clip.body_quat_w)
+        self.clip = clip
+        self.joint_pos = clip.joint_pos
+        self.anchor_rot = turn @ rot[:, anchor]
+        self.root_rot = rot[:, 0]  # velocities are read in the root's own frame: no turn
+        self.root_lin_vel = clip.body_lin_vel_w[:, 0]
+        self.root_ang_vel = clip.body_ang_vel_w[:, 0]
+
+    @property
+    def frames(self) -> int:
+        return self.clip.frames
+
+    def terms(self, frame: int, anchor_rot: np.ndarray) -> np.ndarray:
+        """Joints, the reference anchor relative to the robot's (6D), root velocities."""
+        rel = anchor_rot.T @ self.anchor_rot[frame]
+        root = self.root_rot[frame]
+        return np.concatenate([self.joint_pos[frame], rel[:, :2].T.reshape(6),
+                               root.T @ self.root_lin_vel[frame],
+                               root.T @ self.root_ang_vel[frame]])
+
+
+class StudentObservation:
+    """Proprioception history (oldest first) followed by the reference terms."""
+
+    def __init__(self, policy: PolicyFile):
+        self.policy = policy
+        self.history = np.zeros((policy.history, 0))
+
+    def proprioception(self, joint_pos: np.ndarray, joint_vel: np.ndarray,
+                       pelvis_rot: np.ndarray, gyro: np.ndarray,
+                       action: np.ndarray) -> np.ndarray:
+        """Encoders, the pelvis IMU (angular velocity in its frame, gravity direction) and
+        the last action."""
+        return np.concatenate([joint_pos - self.policy.default_joint_pos, joint_vel, gyro,
+                               -pelvis_rot[2, :], action])
+
+    def start(self, prop: np.ndarray) -> None:
+        self.history = np.tile(prop, (self.policy.history, 1))
+
+    def push(self, prop: np.ndarray) -> None:
+        self.history = np.concatenate([self.history[1:], prop[None]])
+
+    def vector(self, reference: Reference, frame: int, anchor_rot: np.ndarray) -> np.ndarray:
+        """(1, D) float32, ready for the policy."""
+        return np.concatenate([self.history.reshape(-1),
+                               reference.terms(frame, anchor_rot)])[None].astype(np.float32)

@@ -1,0 +1,199 @@
+"""The real-G1 bridge: the protocol's layout and CRC, the controller's state machine, and two
+real processes on loopback (`ams robot sim` and `ams deploy`) speaking CycloneDDS 0.10.2."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import onnx
+import pytest
+
+from ams.bridge import protocol
+from ams.bridge.controller import Controller, DeployConfig, Measured, Phase
+from ams.deploy.policy_file import load_policy_file
+from ams.deploy.run import play_policy
+from ams.motion.library import Library
+
+from .conftest import run_ams
+
+
+def test_messages_have_the_robots_c_layout_and_crc():
+    # The C structs' sizes, padding included (unitree_hg LowCmd_ and LowState_).
+    assert protocol.LOW_CMD.itemsize == 1004 and protocol.LOW_STATE.itemsize == 2092
+    assert protocol.crc32_mpeg2(b"123456789") == 0x0376E6E7  # CRC-32/MPEG-2 check value
+    cmd = np.zeros((), protocol.LOW_CMD)
+    cmd["motor_cmd"]["q"][:5] = [0.1, -0.2, 0.3, 0.0, 1.5]
+    assert protocol.crc_ok(protocol.seal(cmd))
+    cmd["motor_cmd"]["kp"][3] = 40.0  # any change after sealing is caught
+    assert not protocol.crc_ok(cmd)
+
+
+def test_the_23_dof_robot_uses_the_real_g1_motor_slots(g1_23):
+    slots = protocol.motor_indices(g1_23.joint_names, "g1-29")
+    assert slots.tolist() == [*range(13), 15, 16, 17, 18, 19, 22, 23, 24, 25, 26]
+    assert protocol.motor_indices(g1_23.joint_names, "contiguous").tolist() == list(range(23))
+
+
+def _measured(robot, t, **change):
+    values = {"time": t, "joint_pos": robot.default_joint_pos.copy(),
+              "joint_vel": np.zeros(robot.num_dof), "torque": np.zeros(robot.num_dof),
+              "pelvis_rot": np.eye(3), "gyro": np.zeros(3)}
+    values.update(change)
+    return Measured(**values)
+
+
+@pytest.mark.slow
+def test_the_state_machine_moves_runs_and_drops_to_damping_on_faults(runs, g1_23):
+    policy = load_policy_file(runs / "student.onnx")
+    clip = Library.open(runs / "lib").load("standing")
+    cfg = DeployConfig(auto_start=True)
+    ctl = Controller(policy, g1_23, clip, cfg)
+    t = 0.0
+    cmd = ctl.tick(t, None)
+    assert ctl.phase == Phase.ZERO_TORQUE and not cmd["motor_cmd"]["kp"].any()
+    while ctl.phase != Phase.POLICY:
+        t += 0.02
+        cmd = ctl.tick(t, _measured(g1_23, t))
+        assert protocol.crc_ok(cmd)
+    assert [p for _, p, _ in ctl.events.transitions] == ["damping", "move", "hold", "policy"]
+    slots = ctl.slots
+    low, high = g1_23.joint_limits.T
+    for _ in range(5):
+        t += 0.02
+        q = ctl.tick(t, _measured(g1_23, t))["motor_cmd"]["q"][slots]
+        assert np.all((q >= low - 1e-6) & (q <= high + 1e-6))
+    t += 0.02
+    cmd = ctl.tick(t + cfg.watchdog_s + 0.01, _measured(g1_23, t))  # its state went stale
+    assert ctl.phase == Phase.DAMPING and ctl.events.fault.startswith("stale state")
+    assert not cmd["motor_cmd"]["kp"].any() and cmd["motor_cmd"]["kd"][slots].all()
+    tilted = Controller(policy, g1_23, clip, cfg)
+    tilted.enter(Phase.HOLD, 0.0)
+    side = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # pelvis rolled 90°
+    tilted.tick(0.02, _measured(g1_23, 0.02, pelvis_rot=side))
+    assert tilted.phase == Phase.DAMPING and tilted.events.fault.startswith("tilt")
+
+
+# -- two real processes on loopback ------------------------------------------------------
+
+def _robot_sim(tmp_path, *extra) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "ams.cli", "robot", "sim", "--record",
+                             str(tmp_path / "robot.npz"), "--duration", "30", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _deploy(runs, tmp_path, *extra, policy="student.onnx") -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "ams.cli", "deploy", runs / policy,
+                             "--motion", runs / "lib" / "standing.npz", "--auto-start", "--log",
+                             tmp_path / "deploy.json", *map(str, extra)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _finish(robot: subprocess.Popen, deploy: subprocess.Popen, tmp_path) -> dict:
+    out, _ = deploy.communicate(timeout=120)
+    robot.send_signal(signal.SIGINT)
+    robot.communicate(timeout=60)
+    assert deploy.returncode == 0, out
+    return json.loads((tmp_path / "deploy.json").read_text())
+
+
+@pytest.mark.slow
+def test_the_policy_tracks_in_the_robot_sim_as_in_play(runs, g1_23, tmp_path):
+    from ams.bridge.score import score_run
+
+    robot = _robot_sim(tmp_path)
+    summary = _finish(robot, _deploy(runs, tmp_path, policy="student_zero.onnx"), tmp_path)
+    clip = Library.open(runs / "lib").load("standing")
+    assert summary["phase"] == "done" and summary["fault"] is None
+    assert summary["frames_run"] == clip.frames - 1 and summary["crc_dropped"] == 0
+    policy = load_policy_file(runs / "student_zero.onnx")
+    with np.load(tmp_path / "robot.npz") as record:
+        mine = score_run(dict(record), summary, clip, g1_23.body_names, policy.body_names,
+                         g1_23.foot_bodies)
+    played = play_policy(runs / "student_zero.onnx", runs / "lib" / "standing.npz")["clips"][0]
+    assert mine.success == played["success"] and mine.frames == played["frames"]
+    # ams play starts on the clip's first state; here the robot leaves the band with its legs
+    # unloaded, the PD's sag under gravity still in them (~0.06 rad at the hips), so errors
+    # grow faster; the exact equality of the two paths is the lockstep test's.
+    assert mine.g_mpjpe_mm < played["g_mpjpe_mm"] + 100.0
+    assert summary["command_hz"] > 40 and summary["state_hz"] > 100
+
+
+@pytest.mark.slow
+def test_the_protocol_path_steps_the_robot_exactly_as_play(runs, g1_23):
+    """Controller and robot sim in lockstep (no DDS, no clock): the same bodies as ams play
+    but for the messages' float32 rounding."""
+    from ams.bridge.robot_sim import RobotSim, RobotSimConfig
+    from ams.deploy.play import Player
+    from ams.robot.model import derive_after_substeps
+
+    policy = load_policy_file(runs / "student.onnx")
+    clip = Library.open(runs / "lib").load("standing")
+    player = Player(policy, g1_23)
+    obs = player.reset(clip)
+    sim = RobotSim(g1_23, RobotSimConfig(band_s=0))
+    sim.data.qpos[:], sim.data.qvel[:] = player.data.qpos, player.data.qvel
+    derive_after_substeps(sim.model, sim.data)
+    ctl = Controller(policy, g1_23, clip, DeployConfig())
+    ctl.enter(Phase.POLICY, 0.0)
+    for k in range(clip.frames - 1):
+        sim.apply(ctl.tick(0.02 * k, ctl.measure(sim.fill_state(), 0.02 * k)))
+        for _ in range(player.decimation):
+            sim.step()
+        obs = player.step(obs)
+        np.testing.assert_allclose(sim.data.xpos, player.data.xpos, atol=2e-3)
+    assert ctl.phase == Phase.DAMPING and ctl.events.fault is None
+
+
+@pytest.mark.slow
+def test_a_paused_robot_drops_the_controller_to_damping(runs, tmp_path):
+    robot = _robot_sim(tmp_path)
+    deploy = _deploy(runs, tmp_path)
+    for line in deploy.stdout:  # wait for the policy to start
+        if "policy:" in line:
+            break
+    time.sleep(0.3)
+    os.kill(robot.pid, signal.SIGSTOP)
+    paused = time.monotonic()
+    try:
+        summary = _finish_paused(deploy, robot, tmp_path)
+    finally:
+        os.kill(robot.pid, signal.SIGCONT)
+        robot.send_signal(signal.SIGINT)
+        robot.communicate(timeout=60)
+    assert summary["fault"].startswith("stale state")
+    fault_time = next(t for t, phase, why in summary["transitions"] if why == summary["fault"])
+    # The watchdog period, one control period to see it, and scheduling slack.
+    assert fault_time - paused < DeployConfig().watchdog_s + 0.02 + 0.1
+
+
+def _finish_paused(deploy, robot, tmp_path) -> dict:
+    deploy.communicate(timeout=120)
+    assert deploy.returncode == 0
+    return json.loads((tmp_path / "deploy.json").read_text())
+
+
+@pytest.mark.slow
+def test_states_with_a_wrong_crc_are_dropped_and_counted(runs, tmp_path):
+    robot = _robot_sim(tmp_path, "--bad-crc-every", "7")
+    summary = _finish(robot, _deploy(runs, tmp_path), tmp_path)
+    assert summary["crc_dropped"] > 0 and summary["fault"] is None
+    assert abs(summary["crc_dropped"] / summary["states"] - 1 / 7) < 0.05
+
+
+@pytest.mark.slow
+def test_deploy_refuses_a_policy_for_another_joint_order(runs, tmp_path):
+    proto = onnx.load(str(runs / "student.onnx"))
+    for entry in proto.metadata_props:
+        if entry.key == "joint_names":
+            names = entry.value.split(",")
+            names[0], names[1] = names[1], names[0]
+            entry.value = ",".join(names)
+    onnx.save(proto, str(tmp_path / "swapped.onnx"))
+    result = run_ams("deploy", tmp_path / "swapped.onnx", "--motion",
+                     runs / "lib" / "standing.npz", "--auto-start")
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 2 and len(lines) == 1 and "joint order" in lines[0]
