@@ -119,7 +119,7 @@ class Controller:
                 and self.events.fault is None and state is not None:
             self.move_from = state.joint_pos.copy()
             self.enter(Phase.MOVE, now, "key s")
-        elif key == "p" and self.phase == Phase.HOLD:
+        elif key == "p" and self.phase == Phase.HOLD and self.clip is not None:
             self.enter(Phase.POLICY, now, "key p")
         elif key == "d" and self.phase != Phase.DONE:
             self.enter(Phase.DAMPING, now, "key d")

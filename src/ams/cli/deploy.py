@@ -59,7 +59,7 @@ def play(
 
 def deploy(
     policy: Annotated[Path, typer.Argument(help="An .onnx file written by ams export.")],
-    motion: Annotated[Path | None, typer.Option("--motion", help="The clip to track.")] = None,
+    motion: Annotated[Path, typer.Option("--motion", help="The clip to track (.npz).")],
     interface: Annotated[str, typer.Option(help="Network interface to the robot.")] = "lo",
     domain: Annotated[int, typer.Option(help="DDS domain (the real G1: 0; ams robot sim: "
                                              "1).")] = 1,
@@ -77,7 +77,7 @@ def deploy(
     from ams.bridge.run import run_deploy
     from ams.motion.clip import load_clip
 
-    clip = load_clip(motion) if motion is not None else None
+    clip = load_clip(motion)
     cfg = DeployConfig(domain=domain, interface=interface, motor_map=motor_map,
                        auto_start=auto_start, watchdog_s=watchdog, log=log)
     summary = run_deploy(policy, clip, cfg, progress=console.print)
