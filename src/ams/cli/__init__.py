@@ -7,7 +7,7 @@ import sys
 
 import typer
 
-from ams.cli import bench, deploy, evaluate, learn, motion, retarget, robot, synth, view
+from ams.cli import bench, deploy, evaluate, learn, motion, retarget, robot, synth, teleop, view
 from ams.cli.common import app
 from ams.errors import AmsError
 
@@ -15,7 +15,7 @@ from ams.errors import AmsError
 # `ams robot` and `ams bench` are groups whose modules register their own commands.
 for command in (robot.fetch, learn.train, learn.distill, evaluate.eval_command,
                 evaluate.table, evaluate.ablate, evaluate.demo, synth.synth, retarget.retarget,
-                deploy.export, deploy.play, deploy.deploy, view.view, view.render):
+                deploy.export, deploy.play, deploy.deploy, teleop.teleop, view.view, view.render):
     app.command(name="eval" if command is evaluate.eval_command else None)(command)
 GROUPS = (bench, motion)  # their commands register themselves when imported
 
