@@ -98,3 +98,28 @@ def bench_deploy_command(
                   f"{result['command_hz']:.1f} Hz of {result['command_target_hz']:.0f} "
                   f"({result['command_ratio']:.2f}), states {result['state_hz']:.0f} Hz of "
                   f"{result['state_target_hz']:.0f} ({result['state_ratio']:.2f})")
+
+
+@bench_app.command("teleop")
+def bench_teleop_command(
+    policy: Annotated[Path, typer.Argument(help="An exported student (.onnx).")],
+    video: Annotated[Path | None, typer.Option(
+        help="A recording (default: OpenCV's vtest.avi street scene).")] = None,
+    frames: Annotated[int, typer.Option(min=10, help="Frames to run.")] = 300,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Teleoperation frames/s and frame-to-action latency at 640×480 against the pose
+    estimator alone on the same frames."""
+    from ams.teleop.bench import bench_teleop
+
+    result = bench_teleop(policy, video, frames)
+    if as_json:
+        print(json.dumps(result))
+        return
+    f2a = result["frame_to_action_ms"]
+    console.print(f"{result['frames_per_s']:.1f} frames/s (estimator alone "
+                  f"{result['estimator_frames_per_s']:.1f}, ratio "
+                  f"{result['ratio_to_estimator']:.2f}; target {result['target_frames_per_s']:.0f}"
+                  f"), frame to action p50 {f2a['p50']:.1f} ms, p99 {f2a['p99']:.1f} ms "
+                  f"(target p99 {result['target_p99_ms']:.0f}); {result['frames']} frames, "
+                  f"{result['frames_with_a_person']} with a person")
