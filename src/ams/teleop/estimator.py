@@ -3,6 +3,7 @@ landmarks centred on the hips, and one person followed from frame to frame."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,7 +79,8 @@ class PoseEstimator:
 
     def estimate(self, rgb: np.ndarray, t_ms: int = 0) -> Person | None:
         found = self.people(rgb, t_ms)
-        if not found:
+        if not found:  # nobody: the next person seen is followed afresh
+            self.followed = None
             return None
         if self.followed is None:
             person = max(found, key=lambda p: p.size)
@@ -88,6 +90,43 @@ class PoseEstimator:
         self.followed = person.centre
         return person
 
-    def lost(self) -> None:
-        """Nobody in the frame: the next person seen is followed afresh."""
-        self.followed = None
+
+def posed_frames(frames: Iterator[tuple[float, np.ndarray]], estimator: PoseEstimator,
+                 depth: int = 2) -> Iterator[tuple[float, np.ndarray, Person | None, float,
+                                                   float]]:
+    """(t, rgb, person, pose seconds, arrival time) with decoding and pose estimation on a
+    worker thread, so they overlap the retargeting and the policy of the previous frame
+    (both release the GIL: PyAV's decoder, MediaPipe's C API)."""
+    import contextlib
+    import queue
+    import threading
+    import time
+
+    done = object()
+    out: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+
+    def work() -> None:
+        try:
+            for t, rgb in frames:
+                if stop.is_set():
+                    break
+                arrived = time.perf_counter()
+                person = estimator.estimate(rgb, int(round(t * 1000)))
+                out.put((t, rgb, person, time.perf_counter() - arrived, arrived))
+        except BaseException as exc:  # handed to the consumer, raised there
+            out.put(exc)
+        out.put(done)
+
+    worker = threading.Thread(target=work, daemon=True)
+    worker.start()
+    try:
+        while (item := out.get()) is not done:
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        while worker.is_alive():  # let it finish its frame and exit
+            with contextlib.suppress(queue.Empty):
+                out.get(timeout=0.1)

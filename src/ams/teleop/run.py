@@ -13,7 +13,7 @@ from ams.atomic import atomic_write, write_text_atomic
 from ams.deploy.policy_file import load_policy_file
 from ams.errors import AmsError
 from ams.robot import load_robot
-from ams.teleop.estimator import PoseEstimator
+from ams.teleop.estimator import PoseEstimator, posed_frames
 from ams.teleop.frames import camera_frames, open_video, video_frames
 from ams.teleop.session import Teleop, TeleopConfig
 
@@ -45,9 +45,9 @@ def run_teleop(policy_path: Path, video: Path | None = None, camera: int | None 
         start = time.perf_counter()
         decode = []
         fetched = time.perf_counter()
-        for t, rgb in frames:
+        for t, _, person, pose_s, arrived in posed_frames(frames, estimator):
             decode.append((time.perf_counter() - fetched) * 1e3)
-            status = session.on_frame(t, rgb)
+            status = session.on_pose(t, person, pose_s, arrived)
             statuses[status] = statuses.get(status, 0) + 1
             if status != last:
                 progress(f"{t:7.2f} s  {status}")
@@ -66,7 +66,7 @@ def run_teleop(policy_path: Path, video: Path | None = None, camera: int | None 
         "pose_ms": percentile_summary([x["pose_ms"] for x in r.latency]),
         "retarget_ms": percentile_summary([x["retarget_ms"] for x in r.latency]),
         "policy_ms": percentile_summary([x["policy_ms"] for x in r.latency]),
-        "decode_ms": percentile_summary(decode),
+        "wait_for_frame_ms": percentile_summary(decode),
         "root_signal": "hip-centred landmarks: pelvis orientation and height, no travel",
     }
     if out is not None:

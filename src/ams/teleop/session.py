@@ -110,6 +110,12 @@ class Teleop:
         """One camera frame; runs the policy up to the frame's time. Returns the status."""
         start = time.perf_counter()
         person = self.estimator.estimate(rgb, int(round(t * 1000)))
+        return self.on_pose(t, person, time.perf_counter() - start, start)
+
+    def on_pose(self, t: float, person: Person | None, pose_s: float, arrived: float) -> str:
+        """A frame whose pose is estimated (``arrived``: perf_counter when the frame was
+        there, so the latency counts estimation and any wait in between)."""
+        start = arrived
         posed = time.perf_counter()
         status = self._retarget(person, t)
         retargeted = time.perf_counter()
@@ -124,7 +130,7 @@ class Teleop:
         r.status.append(status)
         r.world.append(person.world if person else np.full((33, 3), np.nan))
         r.image.append(person.image if person else np.full((33, 2), np.nan))
-        r.latency.append({"pose_ms": (posed - start) * 1e3,
+        r.latency.append({"pose_ms": pose_s * 1e3, "wait_ms": (posed - start - pose_s) * 1e3,
                           "retarget_ms": (retargeted - posed) * 1e3,
                           "policy_ms": (done - retargeted) * 1e3,
                           "frame_to_action_ms": (done - start) * 1e3, "ticks": ticks})
@@ -132,7 +138,6 @@ class Teleop:
 
     def _retarget(self, person: Person | None, t: float) -> str:
         if person is None:
-            self.estimator.lost()
             self.filter.reset()
             self.person_seen = False
             self.target = self.standing.copy()
