@@ -106,6 +106,7 @@ class Controller:
         self.frame = 0
         self.action = np.zeros(len(policy.joint_names))
         self.reference: Reference | None = None
+        self.mode_machine = 0  # the robot's, from its states
 
     # -- transitions ----------------------------------------------------------------------
     def enter(self, phase: Phase, now: float, why: str = "") -> None:
@@ -222,6 +223,9 @@ class Controller:
     def command(self, q: np.ndarray, kp: np.ndarray, kd: np.ndarray,
                 enable: bool = True) -> np.ndarray:
         rec = np.zeros((), protocol.LOW_CMD)
+        # The G1 takes commands only with the machine mode it reports (unitree_sdk2's
+        # examples copy it from LowState_); mode_pr 0: the ankles in pitch/roll (PR) mode.
+        rec["mode_machine"] = self.mode_machine
         motor = rec["motor_cmd"]
         motor["mode"][self.slots] = protocol.MODE_ENABLE if enable else 0
         motor["q"][self.slots] = q
@@ -244,6 +248,7 @@ class Controller:
         if not protocol.crc_ok(rec):
             self.events.crc_dropped += 1
             return None
+        self.mode_machine = int(rec["mode_machine"])
         motors = rec["motor_state"][self.slots]
         imu = rec["imu_state"]
         return Measured(time=now, joint_pos=motors["q"].astype(float),
