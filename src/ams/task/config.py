@@ -38,7 +38,10 @@ class RewardTerm:
 @dataclass
 class CommandConfig:
     anchor_body: str = "torso_link"
-    future_steps: tuple[int, ...] = (1, 2, 4, 8)
+    # Teacher look-ahead in policy steps: to 0.5 s, so a one-leg hold's weight shift is seen
+    # coming (paired 60-minute runs, README "Milestone 2": (1, 2, 4, 8) tracked 1,599 of
+    # 3,755 frames and 1 of 9 clips, this 1,818 and 2 of 9).
+    future_steps: tuple[int, ...] = (1, 2, 4, 8, 16, 25)
     init_joint_noise: float = 0.05  # rad, added to the reference joints at reset
     init_root_noise: float = 0.02  # m, xy
     max_episode_s: float = 10.0
