@@ -35,6 +35,9 @@ PACKAGES = (
             "91834645e26741000de841aee451c868a3b1b2575998c8ca4bf60461e3fe8493"),
     Package("cyclonedds-dev", "0.10.2-2",
             "cca856be07da2ca6362b637559b3d086ce589a9046493d556439fcf26ca2637b"),
+    # idlc: the binding's build looks for it under CYCLONEDDS_HOME/bin.
+    Package("cyclonedds-tools", "0.10.2-2",
+            "be75caeab68e88e7cc71c10736eb7cc24268c48b3e8e3e362e8e242091b51122"),
     Package("libiceoryx-platform2", "2.0.3+dfsg-1",
             "d4e58a31af5680ad55e7ba70d5490bd3f94c5339e6fbd89c82a0ee3aeb6eb6cc"),
     Package("libiceoryx-hoofs2", "2.0.3+dfsg-1",
@@ -62,7 +65,8 @@ def _library_dir() -> Path:
 def _unpack_packages() -> None:
     root = prefix() / "root"
     stamp = prefix() / ".unpacked"
-    if stamp.exists():
+    wanted = " ".join(f"{p.name}={p.version}" for p in PACKAGES) + "\n"
+    if stamp.exists() and stamp.read_text() == wanted:
         return
     if platform.machine() != "x86_64":
         raise AmsError(f"the bridge's Debian packages are pinned for amd64, this machine is "
@@ -97,7 +101,7 @@ def _unpack_packages() -> None:
         if link.is_symlink() or link.exists():
             link.unlink()
         link.symlink_to(target)
-    stamp.write_text(" ".join(f"{p.name}={p.version}" for p in PACKAGES) + "\n")
+    stamp.write_text(wanted)
 
 
 def installed() -> bool:
