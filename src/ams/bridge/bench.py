@@ -17,25 +17,17 @@ import numpy as np
 from ams.bridge.controller import DeployConfig
 from ams.bridge.run import percentiles_ms, run_deploy
 from ams.deploy.policy_file import load_policy_file
-from ams.motion.clip import Clip, clip_from_joints
+from ams.motion.clip import Clip, standing_clip
 from ams.robot import load_robot
 
 COMMAND_TARGET_HZ = 50.0
 STATE_TARGET_HZ = 500.0  # the real G1's LowState_ rate
 
 
-def _standing(robot, seconds: float, fps: float) -> Clip:
-    frames = max(2, int(round(seconds * fps)))
-    return clip_from_joints(robot, name="standing", fps=fps,
-                            root_pos=np.tile(robot.default_root_pos, (frames, 1)),
-                            root_quat=np.tile([1.0, 0.0, 0.0, 0.0], (frames, 1)),
-                            joint_pos=np.tile(robot.default_joint_pos, (frames, 1)))
-
-
 def bench_deploy(policy_path: Path, clip: Clip | None, seconds: float) -> dict:
     policy = load_policy_file(policy_path)
     robot = load_robot(policy.robot)
-    clip = clip or _standing(robot, seconds, 1.0 / policy.control_period_s)
+    clip = clip or standing_clip(robot, seconds, 1.0 / policy.control_period_s)
     obs = np.zeros((1, sum(t["size"] * t["history"] for t in policy.layout)), np.float32)
     inference = []
     for _ in range(200):

@@ -208,12 +208,10 @@ class Controller:
         else:
             obs.push(prop)
         self.events.policy_ticks.append((state.time, self.frame))
-        action = np.clip(p(obs.vector(self.reference, self.frame, anchor_rot),
-                           self.frame)[0].astype(np.float64), -p.action_clip, p.action_clip)
         nxt = min(self.frame + 1, self.clip.frames - 1)
-        base = self.clip.joint_pos[nxt] if p.action_offset == "reference" \
-            else p.default_joint_pos
-        target = np.clip(base + p.action_scale * action, self.low, self.high)
+        action, target = p.act(obs.vector(self.reference, self.frame, anchor_rot),
+                               self.clip.joint_pos[nxt], self.frame)
+        target = np.clip(target, self.low, self.high)
         self.frame, self.action = nxt, action
         if self.frame >= self.clip.frames - 1:
             self.enter(Phase.DAMPING, now, "clip finished")

@@ -29,6 +29,16 @@ def rotation_z(angle: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def reference_terms(joint_pos: np.ndarray, ref_anchor_rot: np.ndarray, root_rot: np.ndarray,
+                    root_lin_vel: np.ndarray, root_ang_vel: np.ndarray,
+                    anchor_rot: np.ndarray) -> np.ndarray:
+    """Joints, the reference anchor relative to the robot's (6D), the reference root's
+    velocities in its own frame."""
+    rel = anchor_rot.T @ ref_anchor_rot
+    return np.concatenate([joint_pos, rel[:, :2].T.reshape(6), root_rot.T @ root_lin_vel,
+                           root_rot.T @ root_ang_vel])
+
+
 class Reference:
     """A clip as the student reads it, turned about the vertical by ``yaw`` (a robot starts
     facing wherever it stands; the student sees only the reference relative to itself, so
@@ -49,12 +59,9 @@ class Reference:
         return self.clip.frames
 
     def terms(self, frame: int, anchor_rot: np.ndarray) -> np.ndarray:
-        """Joints, the reference anchor relative to the robot's (6D), root velocities."""
-        rel = anchor_rot.T @ self.anchor_rot[frame]
-        root = self.root_rot[frame]
-        return np.concatenate([self.joint_pos[frame], rel[:, :2].T.reshape(6),
-                               root.T @ self.root_lin_vel[frame],
-                               root.T @ self.root_ang_vel[frame]])
+        return reference_terms(self.joint_pos[frame], self.anchor_rot[frame],
+                               self.root_rot[frame], self.root_lin_vel[frame],
+                               self.root_ang_vel[frame], anchor_rot)
 
 
 class StudentObservation:
@@ -80,5 +87,8 @@ class StudentObservation:
 
     def vector(self, reference: Reference, frame: int, anchor_rot: np.ndarray) -> np.ndarray:
         """(1, D) float32, ready for the policy."""
-        return np.concatenate([self.history.reshape(-1),
-                               reference.terms(frame, anchor_rot)])[None].astype(np.float32)
+        return self.with_terms(reference.terms(frame, anchor_rot))
+
+    def with_terms(self, terms: np.ndarray) -> np.ndarray:
+        """The history followed by reference terms (`reference_terms`), (1, D) float32."""
+        return np.concatenate([self.history.reshape(-1), terms])[None].astype(np.float32)

@@ -87,12 +87,8 @@ class Player:
 
     def step(self, obs: np.ndarray) -> np.ndarray:
         """One control period: the policy's action → PD targets → physics → next obs."""
-        p = self.policy
-        action = np.clip(p(obs)[0].astype(np.float64), -p.action_clip, p.action_clip)
         nxt = min(self.frame + 1, self.clip.frames - 1)
-        base = self.clip.joint_pos[nxt] if p.action_offset == "reference" \
-            else p.default_joint_pos
-        self.data.ctrl[:] = base + p.action_scale * action
+        action, self.data.ctrl[:] = self.policy.act(obs, self.clip.joint_pos[nxt])
         mujoco.mj_step(self.model, self.data, self.decimation)
         derive_after_substeps(self.model, self.data)
         self.frame, self.action = nxt, action

@@ -44,6 +44,16 @@ class PolicyFile:
             feed["time_step"] = np.full((obs.shape[0], 1), time_step, dtype=np.float32)
         return self.session.run(None, feed)[0]  # type: ignore
 
+    def act(self, obs: np.ndarray, reference_joints: np.ndarray,
+            time_step: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(action, PD targets) for one robot: the action clipped as in training, the targets
+        ``offset + scale · action`` with the offset the file names (the reference's joints
+        of the frame being stepped to, or the default pose)."""
+        action = np.clip(self(obs, time_step)[0].astype(np.float64), -self.action_clip,
+                         self.action_clip)
+        base = reference_joints if self.action_offset == "reference" else self.default_joint_pos
+        return action, base + self.action_scale * action
+
     @property
     def has_reference(self) -> bool:
         return "ams_reference_clip" in self.metadata

@@ -195,3 +195,14 @@ def load_clip(path: str | Path) -> Clip:
         source=npz_text(raw["source"]),
         support_foot=support or None,
     )
+
+
+def standing_clip(robot, seconds: float = 10.0, fps: float = 50.0) -> Clip:
+    """The default standing pose held for ``seconds`` (needs no library, no torch)."""
+    frames = max(2, int(round(seconds * fps)))
+    return clip_from_joints(
+        robot, name="standing", fps=fps,
+        root_pos=np.tile(robot.default_root_pos, (frames, 1)),
+        root_quat=np.tile([1.0, 0.0, 0.0, 0.0], (frames, 1)),
+        joint_pos=np.tile(robot.default_joint_pos, (frames, 1)),
+    )

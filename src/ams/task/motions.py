@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from ams.errors import AmsError
-from ams.motion.clip import Clip, clip_from_joints
+from ams.motion.clip import Clip, standing_clip
 from ams.robot import Robot
 from ams.robot.kinematics import forward_kinematics
 from ams.task.feedforward import feedforward_offsets
@@ -141,10 +141,4 @@ class MotionBank:
 
 def standing_reference(robot: Robot, seconds: float = 10.0, fps: float = 50.0) -> Clip:
     """A clip of the default standing pose: a reference that needs no user library."""
-    frames = max(2, int(round(seconds * fps)))
-    return clip_from_joints(
-        robot, name="standing", fps=fps,
-        root_pos=np.tile(robot.default_root_pos, (frames, 1)),
-        root_quat=np.tile([1.0, 0.0, 0.0, 0.0], (frames, 1)),
-        joint_pos=np.tile(robot.default_joint_pos, (frames, 1)),
-    )
+    return standing_clip(robot, seconds, fps)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from ams.deploy.observation import quat_matrices, rotation_z, yaw_of
+from ams.deploy.observation import quat_matrices, reference_terms, rotation_z, yaw_of
 from ams.deploy.play import Player
 from ams.deploy.policy_file import PolicyFile
 from ams.motion.clip import Clip, clip_from_joints
@@ -202,16 +202,9 @@ class Teleop:
         self.previous = frame
         p = self.player
         d = p.data
-        anchor_rot = d.xmat[self.anchor + 1].reshape(3, 3)
-        rel = anchor_rot.T @ frame["anchor"]
-        terms = np.concatenate([ref[7:], rel[:, :2].T.reshape(6), frame["root"].T @ lin,
-                                frame["root"].T @ ang])
-        obs = np.concatenate([p.observation.history.reshape(-1), terms])[None]
-        policy = self.policy
-        action = np.clip(policy(obs.astype(np.float32))[0].astype(np.float64),
-                         -policy.action_clip, policy.action_clip)
-        base = ref[7:] if policy.action_offset == "reference" else policy.default_joint_pos
-        d.ctrl[:] = base + policy.action_scale * action
+        terms = reference_terms(ref[7:], frame["anchor"], frame["root"], lin, ang,
+                                d.xmat[self.anchor + 1].reshape(3, 3))
+        action, d.ctrl[:] = self.policy.act(p.observation.with_terms(terms), ref[7:])
         mujoco.mj_step(p.model, d, p.decimation)
         derive_after_substeps(p.model, d)
         p.action = action
