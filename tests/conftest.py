@@ -61,6 +61,20 @@ def run_ams(*args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=300)
 
 
+def swapped_joint_policy(source: Path, target: Path) -> Path:
+    """A copy of an exported policy whose metadata lists its first two joints swapped."""
+    import onnx
+
+    proto = onnx.load(str(source))
+    for entry in proto.metadata_props:
+        if entry.key == "joint_names":
+            names = entry.value.split(",")
+            names[0], names[1] = names[1], names[0]
+            entry.value = ",".join(names)
+    onnx.save(proto, str(target))
+    return target
+
+
 @pytest.fixture(scope="session")
 def runs(tmp_path_factory, g1_23):
     """A 2-iteration teacher and student on standing clips, the student exported (the

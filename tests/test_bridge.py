@@ -9,7 +9,6 @@ import sys
 import time
 
 import numpy as np
-import onnx
 import pytest
 
 from ams.bridge import protocol
@@ -18,7 +17,7 @@ from ams.deploy.policy_file import load_policy_file
 from ams.deploy.run import play_policy
 from ams.motion.library import Library
 
-from .conftest import run_ams
+from .conftest import run_ams, swapped_joint_policy
 
 
 def test_messages_have_the_robots_c_layout_and_crc():
@@ -186,13 +185,7 @@ def test_states_with_a_wrong_crc_are_dropped_and_counted(runs, tmp_path):
 
 @pytest.mark.slow
 def test_deploy_refuses_a_policy_for_another_joint_order(runs, tmp_path):
-    proto = onnx.load(str(runs / "student.onnx"))
-    for entry in proto.metadata_props:
-        if entry.key == "joint_names":
-            names = entry.value.split(",")
-            names[0], names[1] = names[1], names[0]
-            entry.value = ",".join(names)
-    onnx.save(proto, str(tmp_path / "swapped.onnx"))
+    swapped_joint_policy(runs / "student.onnx", tmp_path / "swapped.onnx")
     result = run_ams("deploy", tmp_path / "swapped.onnx", "--motion",
                      runs / "lib" / "standing.npz", "--auto-start")
     lines = [line for line in result.stderr.splitlines() if line.strip()]

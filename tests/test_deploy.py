@@ -18,7 +18,7 @@ from ams.learn.rundir import RunDir
 from ams.motion.library import Library
 from ams.task.env import TrackingEnv
 
-from .conftest import run_ams
+from .conftest import run_ams, swapped_joint_policy
 
 pytestmark = pytest.mark.slow  # real PPO and DAgger runs and CLI subprocesses
 
@@ -73,13 +73,7 @@ def test_play_reports_what_ams_eval_reports_without_importing_torch(runs):
 
 
 def test_play_refuses_a_policy_for_another_joint_order(runs, tmp_path):
-    proto = onnx.load(str(runs / "student.onnx"))
-    for entry in proto.metadata_props:
-        if entry.key == "joint_names":
-            names = entry.value.split(",")
-            names[0], names[1] = names[1], names[0]
-            entry.value = ",".join(names)
-    onnx.save(proto, str(tmp_path / "swapped.onnx"))
+    swapped_joint_policy(runs / "student.onnx", tmp_path / "swapped.onnx")
     result = run_ams("play", tmp_path / "swapped.onnx", "--motion", runs / "lib")
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert result.returncode == 2 and len(lines) == 1 and "joint order" in lines[0]
