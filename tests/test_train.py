@@ -153,7 +153,7 @@ def test_adaptive_sampling_follows_the_frame_zero_evaluation(g1_23, tmp_path):
     from ams.evaluate.curve import FrameZeroEvaluator
     from ams.learn.config import train_config
     from ams.learn.train import Trainer
-    from ams.task.motions import clip_from_joints
+    from ams.motion.clip import clip_from_joints
 
     stand = standing_reference(g1_23, 0.4)  # too short to fall in
     stand.name = "stand"
