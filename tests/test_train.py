@@ -290,3 +290,35 @@ def test_eval_takes_a_checkpoint_by_iteration(teacher_run, library, tmp_path):
                      tmp_path / "ev2", "--checkpoint", "7")
     assert result.returncode == 2 and "saved: 1, 2" in result.stderr
     assert not (tmp_path / "ev2").exists()
+
+
+def _one_update(library, out, mixed: bool, seed: int = 3) -> dict[str, torch.Tensor]:
+    """The actor's weights before and after one PPO iteration (the same rollout for any
+    ``mixed``: acting stays float32)."""
+    trainer = session.new_teacher("ams", library, out, settings=[
+        f"ppo.mixed_precision={str(mixed).lower()}"], **_teacher(seed=seed, max_iterations=1))
+    assert trainer.alg.use_mixed_precision is mixed
+    weights = dict(trainer.alg.actor.named_parameters())  # not the normaliser's statistics
+    before = {k: v.detach().clone() for k, v in weights.items()}
+    trainer.iterate()
+    assert all(v.dtype == torch.float32 for v in weights.values())  # float32 master weights
+    trainer.env.close()
+    return {k: (weights[k].detach() - before[k]).flatten() for k in before}
+
+
+def test_a_bfloat16_update_moves_the_policy_as_the_float32_one(library, tmp_path):
+    """rsl-rl's mixed precision changes only the arithmetic of the update: from the same
+    rollout its step points where the float32 step points, far closer than a step from
+    another rollout does."""
+    full = _one_update(library, tmp_path / "fp32", mixed=False)
+    half = _one_update(library, tmp_path / "bf16", mixed=True)
+    other = _one_update(library, tmp_path / "other", mixed=False, seed=4)
+    flat = {name: torch.cat(list(d.values())) for name, d in
+            (("full", full), ("half", half), ("other", other))}
+    assert all(torch.isfinite(v).all() for v in flat.values())
+
+    def cosine(a, b):
+        return float(torch.nn.functional.cosine_similarity(flat[a], flat[b], dim=0))
+
+    assert cosine("full", "half") > 0.9
+    assert cosine("full", "half") > cosine("full", "other") + 0.2

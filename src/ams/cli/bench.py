@@ -58,12 +58,16 @@ def bench_train_command(
     compile_task: Annotated[bool, typer.Option(
         "--compile/--no-compile", help="torch.compile the task maths, as training does.")]
     = True,
+    mixed_precision: Annotated[bool | None, typer.Option(
+        "--mixed-precision/--no-mixed-precision",
+        help="The PPO update in bfloat16 or float32 (default: the laptop budget's).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """End-to-end training env-steps/s (collection + update) against bare physics."""
     from ams.learn.bench import bench_train
 
-    result = bench_train(motions, num_envs, rounds, warmup, compile_task=compile_task)
+    result = bench_train(motions, num_envs, rounds, warmup, compile_task=compile_task,
+                         mixed_precision=mixed_precision)
     if as_json:
         print(json.dumps(result))
         return

@@ -10,6 +10,7 @@ the time beyond the physics goes.
 
 from __future__ import annotations
 
+import dataclasses
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -30,15 +31,18 @@ PHASES = ("physics", "task", "policy", "update")
 
 
 def bench_train(motions: Path | None = None, num_envs: int | None = None, rounds: int = 10,
-                warmup: int = 3, robot_name: str = DEFAULT_ROBOT, compile_task: bool = True
-                ) -> dict:
+                warmup: int = 3, robot_name: str = DEFAULT_ROBOT, compile_task: bool = True,
+                mixed_precision: bool | None = None) -> dict:
     """Time ``rounds`` training iterations of the laptop budget after ``warmup`` ones (the
     compile and the first rollouts), each beside a bare-physics round of as many steps.
-    ``motions``: a library whose train split is used; default a standing clip."""
+    ``motions``: a library whose train split is used; default a standing clip.
+    ``mixed_precision``: the update in bfloat16 or float32 (default: the budget's)."""
     torch.set_num_threads(1)  # as `ams train`: MuJoCo's threads own the cores
     overrides: dict[str, Any] = {"eval_interval": 0, "time_limit_min": None,
                                  "num_envs": num_envs}
     cfg = train_config("ams", "laptop", compile=compile_task, **overrides)
+    if mixed_precision is not None:
+        cfg.ppo = dataclasses.replace(cfg.ppo, mixed_precision=mixed_precision)
     robot = load_robot(robot_name)
     clips = (load_library_clips(motions) if motions
              else [standing_reference(robot, seconds=20.0)])
@@ -70,6 +74,7 @@ def bench_train(motions: Path | None = None, num_envs: int | None = None, rounds
         "num_envs": cfg.num_envs, "threads": backend.threads, "steps_per_env": steps,
         "epochs": cfg.ppo.num_learning_epochs, "mini_batches": cfg.ppo.num_mini_batches,
         "rounds": rounds, "compiled": compile_task,
+        "mixed_precision": cfg.ppo.mixed_precision,
         "train_env_steps_per_s": round(samples / total, 1),
         "physics_env_steps_per_s": round(samples / sum(physics_times), 1),
         "ratio": round(float(np.median(np.array(physics_times) / np.array(iteration_times))), 3),

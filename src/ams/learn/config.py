@@ -42,6 +42,10 @@ class PpoConfig:
     # policy's disagreement with its mirrored self, "none" neither.
     symmetry: str = "none"
     mirror_loss_coef: float = 1.0
+    # The update's forward and backward passes in bfloat16 (rsl-rl's autocast; the weights,
+    # the optimiser and the losses stay float32). Fast only where the CPU multiplies bf16
+    # in hardware (AMX, AVX-512 BF16): elsewhere it is emulated and slower.
+    mixed_precision: bool = False
 
     def __post_init__(self) -> None:
         check_choice("ppo.schedule", self.schedule, ("fixed", "adaptive"))
@@ -112,6 +116,9 @@ class Budget:
     action_offset: str
     compile: bool
     termination_curriculum: TerminationCurriculum | None
+    # The PPO update in bfloat16 (PpoConfig.mixed_precision); None: where the CPU does it
+    # in hardware, resolved when a run's config is made (config.json records the choice).
+    mixed_precision: bool | None = False
 
 
 # `gpu` is the field's scale and settings. `laptop` fits 2 CPU cores and ~150× fewer
@@ -120,16 +127,29 @@ class Budget:
 # 1e-5 floor within the first iteration and stays there (measured: KL > 0.02 even at
 # 1e-5); a fixed 3e-4 gave ~10 % longer episodes after 200 iterations. The termination
 # curriculum tracked ~3.5 % more evaluation frames after 15 minutes in two paired runs.
+# On a CPU with AMX the bfloat16 update is 27 % faster (`ams bench train`) and steps the
+# policy where the float32 one does (cosine 0.999 from the same rollout).
 BUDGETS: dict[str, Budget] = {
     "laptop": Budget(num_envs=128, max_iterations=100_000, time_limit_min=55.0,
                      ppo=PpoConfig(hidden_dims=(256, 128, 128), init_std=0.5,
                                    schedule="fixed", learning_rate=3e-4),
                      action_offset="reference", compile=True,
                      termination_curriculum=TerminationCurriculum(start_scale=2.0,
-                                                                  iterations=600)),
+                                                                  iterations=600),
+                     mixed_precision=None),
     "gpu": Budget(num_envs=4096, max_iterations=30000, time_limit_min=None, ppo=PpoConfig(),
                   action_offset="default", compile=True, termination_curriculum=None),
 }
+
+
+def cpu_multiplies_bfloat16() -> bool:
+    """Whether this CPU has bfloat16 matrix instructions (AMX tiles or AVX-512 BF16), the
+    only CPUs on which an autocast update is faster than float32 rather than emulated."""
+    import torch
+
+    cpu = torch.cpu
+    return any(bool(getattr(cpu, probe, lambda: False)())
+               for probe in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"))
 
 
 def train_config(preset: str = "ams", budget: str = "laptop", compile: bool | None = None,
@@ -149,6 +169,8 @@ def train_config(preset: str = "ams", budget: str = "laptop", compile: bool | No
     task.command = dataclasses.replace(task.command,
                                        action_offset=action_offset or spec.action_offset)
     ppo = spec.ppo if symmetry is None else dataclasses.replace(spec.ppo, symmetry=symmetry)
+    mixed = cpu_multiplies_bfloat16() if spec.mixed_precision is None else spec.mixed_precision
+    ppo = dataclasses.replace(ppo, mixed_precision=mixed)
     cfg = TrainConfig(
         preset=preset, budget=budget, task=task, time_limit_min=spec.time_limit_min,
         runtime=Runtime(compile=spec.compile if compile is None else compile),

@@ -24,7 +24,7 @@ def distill_cfg(cfg: TrainConfig, teacher_cfg: TrainConfig, ranks: Ranks = ONE_P
         "algorithm": {"class_name": "rsl_rl.algorithms.Distillation",
                       "learning_rate": cfg.distill_learning_rate, "num_learning_epochs": 1,
                       "gradient_length": cfg.ppo.num_steps_per_env, "max_grad_norm": 1.0,
-                      "loss_type": "mse"},
+                      "loss_type": "mse", "use_mixed_precision": cfg.ppo.mixed_precision},
         "student": model_spec(cfg.ppo, stochastic=False),
         "teacher": teacher,
     }

@@ -77,6 +77,7 @@ def ppo_cfg(cfg: TrainConfig, ranks: Ranks = ONE_PROCESS) -> dict:
             "entropy_coef": p.entropy_coef, "gamma": p.gamma, "lam": p.lam,
             "clip_param": p.clip_param, "value_loss_coef": p.value_loss_coef,
             "max_grad_norm": p.max_grad_norm, "symmetry_cfg": symmetry,
+            "use_mixed_precision": p.mixed_precision,
         },
         "actor": model_spec(p, stochastic=True),
         "critic": model_spec(p, stochastic=False),
