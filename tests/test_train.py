@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 import torch
 
+from ams.evaluate.policy import Policy
 from ams.learn import session
 from ams.learn.curriculum import TerminationCurriculum
+from ams.learn.policy_average import AVERAGE_KEY
 from ams.learn.rundir import RunDir
 from ams.motion.library import Library
 from ams.task.motions import standing_reference
@@ -195,6 +197,9 @@ def test_a_stopped_and_resumed_run_matches_the_uninterrupted_one(library, tmp_pa
     resumed.cfg.adaptive_sampling.interval = 1
     assert resumed.train() == "max_iterations"
     assert _rows(tmp_path / "parts") == _rows(tmp_path / "whole")
+    ends = [RunDir(tmp_path / r).load_checkpoint()[AVERAGE_KEY] for r in ("parts", "whole")]
+    assert ends[0]["updates"] == ends[1]["updates"] == 4  # the averaged policy resumed too
+    assert all(torch.equal(ends[0]["policy"][k], ends[1]["policy"][k]) for k in ends[1]["policy"])
 
 
 def test_a_run_killed_before_its_first_checkpoint_resumes_from_the_start(library, tmp_path):
@@ -322,3 +327,21 @@ def test_a_bfloat16_update_moves_the_policy_as_the_float32_one(library, tmp_path
 
     assert cosine("full", "half") > 0.9
     assert cosine("full", "half") > cosine("full", "other") + 0.2
+
+
+def test_the_deployable_policy_is_the_weight_average(teacher_run, tmp_path):
+    """ams eval, ams export and the student's teacher all run the moving average of the
+    trained weights (the laptop budget's policy_average), which after a few iterations is not
+    the last trained policy."""
+    run = RunDir(teacher_run)
+    loaded = run.load_checkpoint(run.checkpoint_path("latest"))
+    average = loaded[AVERAGE_KEY]
+    assert average["updates"] == loaded["iteration"] >= 2  # one per iteration
+    first = average["policy"]["mlp.0.weight"]
+    assert not torch.equal(first, loaded["algorithm"]["actor_state_dict"]["mlp.0.weight"])
+    student = session.new_student(teacher_run, tmp_path / "student", **_small())
+    assert torch.equal(student.alg.teacher.state_dict()["mlp.0.weight"], first)
+    obs = student.venv.get_observations()
+    policy = Policy(teacher_run, dict(obs.items()), student.env.num_actions)
+    assert torch.equal(policy.model.state_dict()["mlp.0.weight"], first)
+    student.env.close()

@@ -9,6 +9,7 @@ from tensordict import TensorDict
 
 from ams.learn.config import config_from_run
 from ams.learn.models import build_model, model_spec
+from ams.learn.policy_average import deployable_state
 from ams.learn.rundir import RunDir
 
 
@@ -23,7 +24,6 @@ class Policy:
         self.config = config_from_run(meta, run)
         loaded = rundir.load_checkpoint(rundir.checkpoint_path(checkpoint))
         self.iteration = int(loaded["iteration"])
-        state = loaded["algorithm"]
         p = self.config.ppo
         obs = TensorDict(example_obs, batch_size=[next(iter(example_obs.values())).shape[0]])
         # The deployable policy of each kind: the teacher's actor, the student.
@@ -32,7 +32,7 @@ class Policy:
         self.group = group
         self.model = build_model(model_spec(p, stochastic=self.kind == "teacher"), obs,
                                  {obs_set: [group]}, obs_set, num_actions)
-        self.model.load_state_dict(state[key])
+        self.model.load_state_dict(deployable_state(loaded, key))
         self.model.eval()
 
     @torch.no_grad()

@@ -77,6 +77,10 @@ class TrainConfig:
     # (ams.evaluate.curve), logged beside the training episodes; 0: off.
     eval_interval: int = 50
     seed: int = 0
+    # The deployable policy (frame-0 evaluation, best.pt, ams eval/export, the student's
+    # teacher) is an exponential moving average of the trained policy's weights with this
+    # decay per iteration (learn/policy_average.py); None: the trained policy itself.
+    policy_average: float | None = None
 
 
 @dataclass(frozen=True)
@@ -119,6 +123,7 @@ class Budget:
     # The PPO update in bfloat16 (PpoConfig.mixed_precision); None: where the CPU does it
     # in hardware, resolved when a run's config is made (config.json records the choice).
     mixed_precision: bool | None = False
+    policy_average: float | None = None  # TrainConfig.policy_average
 
 
 # `gpu` is the field's scale and settings. `laptop` fits 2 CPU cores and ~150× fewer
@@ -136,7 +141,7 @@ BUDGETS: dict[str, Budget] = {
                      action_offset="reference", compile=True,
                      termination_curriculum=TerminationCurriculum(start_scale=2.0,
                                                                   iterations=600),
-                     mixed_precision=None),
+                     mixed_precision=None, policy_average=0.99),
     "gpu": Budget(num_envs=4096, max_iterations=30000, time_limit_min=None, ppo=PpoConfig(),
                   action_offset="default", compile=True, termination_curriculum=None),
 }
@@ -179,6 +184,7 @@ def train_config(preset: str = "ams", budget: str = "laptop", compile: bool | No
         reward_shaping=RewardShapingConfig() if row.reward_shaping else None,
         num_envs=spec.num_envs, max_iterations=spec.max_iterations,
         termination_curriculum=copy.deepcopy(spec.termination_curriculum),
+        policy_average=spec.policy_average,
     )
     cfg = dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
     cfg = apply_overrides(cfg, settings) if settings else cfg

@@ -11,6 +11,7 @@ from rsl_rl.algorithms import Distillation
 from ams.learn.config import TrainConfig
 from ams.learn.distributed import ONE_PROCESS, Ranks
 from ams.learn.models import model_spec
+from ams.learn.policy_average import deployable_state
 from ams.learn.train import Trainer, ppo_cfg
 from ams.motion.clip import Clip
 
@@ -40,7 +41,9 @@ class Distiller(Trainer):
         self.teacher_cfg = teacher_cfg
         self.teacher_state = teacher_state
         super().__init__(cfg, clips, out)
-        self.alg.load(teacher_state["algorithm"], {"teacher": True}, strict=True)
+        # The teacher's deployable policy (its weight average where it kept one) labels.
+        self.alg.load({"actor_state_dict": deployable_state(teacher_state, "actor_state_dict")},
+                      {"teacher": True}, strict=True)
         # The teacher's sampling probabilities carry over (DAgger has no rewards, so no σ).
         if teacher_state["motion_names"] == self.motion_names:
             self.env.adaptive.sampling_probs = teacher_state["sampling_probs"].clone()

@@ -29,6 +29,7 @@ from ams.learn.distributed import (
     sum_over_ranks,
 )
 from ams.learn.models import model_spec
+from ams.learn.policy_average import AVERAGE_KEY, PolicyAverage
 from ams.learn.reward_shaping import ErrorTable, update_sigma
 from ams.learn.rundir import RunDir
 from ams.learn.start_bins import StartBins
@@ -105,6 +106,9 @@ class Trainer:
             self.alg = self.build_algorithm()
         if self.ranks.distributed:
             self.alg.broadcast_parameters()
+        # The deployable policy: a moving average of the trained one's weights (or itself).
+        self.average = PolicyAverage(self.alg.get_policy(), cfg.policy_average) \
+            if cfg.policy_average is not None else None
         self.iteration = 0
         self.outcomes = MotionOutcomes(self.env.num_motions)
         self.errors = ErrorTable({k: (v.shape[0], v.shape[1])
@@ -136,6 +140,7 @@ class Trainer:
             "torch_rng": torch.get_rng_state(), "config": to_dict(self.cfg),
             "start_bins": self.start_bins.state_dict() if self.start_bins else None,
             "best_score": list(self.best_score) if self.best_score else None,
+            AVERAGE_KEY: self.average.state_dict() if self.average else None,
             # The robots mid-episode and the observations the next rollout starts from.
             "env": self.env.state_dict(), "observations": dict(self.venv._obs),
         }
@@ -157,6 +162,8 @@ class Trainer:
         if self.ranks.is_main:  # the checkpoint holds rank 0's robots and random streams
             self.env.generator.set_state(state["env_generator"])
             torch.set_rng_state(state["torch_rng"])
+        if self.average and state.get(AVERAGE_KEY):
+            self.average.load_state_dict(state[AVERAGE_KEY])
         best = state.get("best_score")
         self.best_score = (float(best[0]), float(best[1])) if best else None
         if self.start_bins and state.get("start_bins"):
@@ -166,8 +173,9 @@ class Trainer:
             self.venv._obs = {k: v.clone() for k, v in state["observations"].items()}
 
     def eval_policy(self) -> Callable[[dict[str, torch.Tensor]], torch.Tensor]:
-        """The current policy, deterministic (its mean action), for evaluation rollouts."""
-        model = self.alg.get_policy()
+        """The deployable policy (the averaged one where the run keeps an average),
+        deterministic (its mean action), for evaluation rollouts."""
+        model = self.average.policy if self.average else self.alg.get_policy()
         group = self.policy_group
 
         @torch.no_grad()
@@ -291,6 +299,8 @@ class Trainer:
         collect = time.perf_counter() - start
         tick = time.perf_counter()
         losses = self._update()
+        if self.average:
+            self.average.update(self.alg.get_policy())
         update_s = time.perf_counter() - tick
         finished = self.env.take_finished()
         for rec in finished:
