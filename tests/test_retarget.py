@@ -171,6 +171,33 @@ def test_leaning_on_something_is_cut_by_the_balance_rule(g1_23: Robot) -> None:
     assert result.fired["unsupported_balance"] == [(0, frames)]
 
 
+def test_standing_on_a_step_above_the_floor_is_cut_by_the_balance_rule(g1_23: Robot) -> None:
+    """Upright and still with both soles 4 cm up for 1.2 s (below the airborne rule's
+    5 cm, above contact): nothing but a step carries that weight, so the balance rule
+    cuts those frames and keeps the standing around them."""
+    from ams.retarget.feasibility import Measures, evaluate
+    from ams.robot.dynamics import dynamic_report
+
+    from .test_support import _leaning
+
+    clip = _leaning(g1_23, 0.0, frames=200)
+    contacts = clip.contacts.copy()
+    contacts[70:130] = False
+    report = dynamic_report(g1_23, clip.root_pos, clip.root_quat, clip.joint_pos, contacts,
+                            clip.fps)
+    frames = clip.frames
+    sole_z = np.zeros((frames, 2))
+    sole_z[70:130] = 0.04
+    m = Measures(sole_z=sole_z, lowest_foot=sole_z.min(1), lowest_body=np.full(frames, 0.3),
+                 tilt_deg=np.zeros(frames), pelvis_z=clip.root_pos[:, 2].copy(),
+                 self_depth=np.zeros(frames), ee_error=np.zeros((frames, 4)),
+                 cop_excursion=report.excursion_m, root_vel=np.zeros((frames, 3)))
+    result = evaluate(g1_23, clip.joint_pos, clip.joint_vel, contacts, m, clip.fps)
+    assert result.fired["unsupported_balance"] == [(70, 130)]
+    assert set(result.fired) == {"unsupported_balance"}
+    assert result.segments == [(0, 68), (132, 200)]
+
+
 def test_kept_clips_start_standing_on_a_foot(cmu_result: Result) -> None:
     m = cmu_result.measures
     assert m.cop_excursion is not None and m.root_vel is not None

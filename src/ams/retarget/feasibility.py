@@ -41,7 +41,8 @@ class Rules:
     # Balance: with a foot down, the centre of pressure that the motion's ground wrench
     # needs (inverse dynamics, ams.robot.dynamics) this far outside the soles in contact,
     # for longer than a jump's take-off or landing lasts (CMU 01_01: up to 0.28 s), means
-    # leaning on something, climbing or being held. Flights are the airborne rule's.
+    # leaning on something, climbing or being held. No foot down while the motion needs
+    # ground force (not ballistic) counts as the same. Flights are the airborne rule's.
     cop_excursion_m: float = 0.05
     cop_hold_s: float = 0.5
     # A kept clip starts on a frame with a foot on the floor and a moderate root velocity,
@@ -209,8 +210,11 @@ def evaluate(robot: Robot, joint_pos: np.ndarray, joint_vel: np.ndarray, contact
         "tracking_error": (m.ee_error > rules.tracking_m).any(axis=1),
     }
     if m.cop_excursion is not None:
-        down = contacts.any(axis=1)
-        unsupported = down & (np.nan_to_num(m.cop_excursion, nan=0.0) > rules.cop_excursion_m)
+        # With a foot down: the centre of pressure too far outside the soles. With none
+        # down while the motion is not a flight (the excursion is infinite there): standing
+        # on something above our floor, a step or a bar (CMU 01_03: 1.6 s with both soles
+        # 3-15 cm up while the pelvis stays level).
+        unsupported = np.nan_to_num(m.cop_excursion, nan=0.0) > rules.cop_excursion_m
         checks["unsupported_balance"] = _long_runs(unsupported,
                                                    int(round(rules.cop_hold_s * fps)))
     fired = {name: spans(mask) for name, mask in checks.items() if mask.any()}
