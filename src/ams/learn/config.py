@@ -44,7 +44,7 @@ class PpoConfig:
     mirror_loss_coef: float = 1.0
     # The update's forward and backward passes in bfloat16 (rsl-rl's autocast; the weights,
     # the optimiser and the losses stay float32). Fast only where the CPU multiplies bf16
-    # in hardware (AMX, AVX-512 BF16): elsewhere it is emulated and slower.
+    # in hardware (AMX, AVX-512 BF16); elsewhere there is nothing to gain from it.
     mixed_precision: bool = False
 
     def __post_init__(self) -> None:
@@ -148,8 +148,8 @@ BUDGETS: dict[str, Budget] = {
 
 
 def cpu_multiplies_bfloat16() -> bool:
-    """Whether this CPU has bfloat16 matrix instructions (AMX tiles or AVX-512 BF16), the
-    only CPUs on which an autocast update is faster than float32 rather than emulated."""
+    """Whether this CPU has bfloat16 matrix instructions (AMX tiles or AVX-512 BF16), which
+    an autocast update needs to be faster than float32 (measured on an AMX Xeon)."""
     import torch
 
     cpu = torch.cpu

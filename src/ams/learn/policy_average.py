@@ -28,7 +28,7 @@ class PolicyAverage:
         self.decay = decay
 
         def average(averaged: torch.Tensor, current: torch.Tensor,
-                    updates: torch.Tensor) -> torch.Tensor:
+                    updates: torch.Tensor | int) -> torch.Tensor:
             d = min(decay, (1.0 + float(updates)) / (10.0 + float(updates)))
             return averaged * d + current * (1.0 - d)
 
