@@ -15,7 +15,7 @@ import numpy as np
 
 from ams.robot import Robot
 from ams.robot.dynamics import dynamic_report
-from ams.robot.floor import FLOOR_TOLERANCE_M
+from ams.robot.floor import FLOOR_TOLERANCE_M, collision_geoms, lowest_z
 
 
 @dataclass(frozen=True)
@@ -131,7 +131,7 @@ def measure(robot: Robot, model: mujoco.MjModel, qpos: np.ndarray,
     """Kinematics of every frame on ``model`` (the robot scene with the IK's wrist sites);
     with ``contacts`` and ``fps`` also the balance the motion needs (the robot's own model)."""
     data = mujoco.MjData(model)
-    geoms = [g for g in range(model.ngeom) if model.geom(g).name.endswith("_collision")]
+    geoms = collision_geoms(model)
     foot = np.array([model.geom(g).name.split("_")[1].startswith("foot") for g in geoms])
     # Each sole's height is its lowest collision point, as the clip check's floor rule
     # (ams.robot.floor) measures it, so a kept frame never fails `ams motion check`.
@@ -141,9 +141,6 @@ def measure(robot: Robot, model: mujoco.MjModel, qpos: np.ndarray,
     soles = [model.site(s).id for s in robot.foot_sites]
     wrists = [model.site("ams_left_wrist").id, model.site("ams_right_wrist").id]
     torso = model.body("torso_link").id
-    radius = model.geom_size[geoms, 0]
-    half = np.where(model.geom_type[geoms] == mujoco.mjtGeom.mjGEOM_CAPSULE,
-                    model.geom_size[geoms, 1], 0.0)
     # Self-contacts present in the default pose are part of the model, not of the motion.
     data.qpos[:] = qpos[0]
     data.qpos[7:] = 0.0
@@ -154,8 +151,7 @@ def measure(robot: Robot, model: mujoco.MjModel, qpos: np.ndarray,
     for t in range(frames):
         data.qpos[:] = qpos[t]
         mujoco.mj_kinematics(model, data)
-        axis_z = data.geom_xmat[geoms, 8]
-        low = data.geom_xpos[geoms, 2] - np.abs(axis_z) * half - radius
+        low = lowest_z(model, geoms, data.geom_xpos[geoms, 2], data.geom_xmat[geoms, 8])
         out.lowest_foot[t] = low[foot].min()
         out.lowest_body[t] = low[~foot].min()
         out.sole_z[t] = [low[side].min() for side in sides]

@@ -18,13 +18,27 @@ FLOOR_TOLERANCE_M = 0.01
 _SPHERE, _CAPSULE = int(mujoco.mjtGeom.mjGEOM_SPHERE), int(mujoco.mjtGeom.mjGEOM_CAPSULE)
 
 
+def collision_geoms(model: mujoco.MjModel) -> list[int]:
+    """The geoms the floor rule judges: the capsule and sphere collision geoms."""
+    return [g for g in range(model.ngeom) if model.geom(g).name.endswith("_collision")
+            and model.geom_type[g] in (_SPHERE, _CAPSULE)]
+
+
+def lowest_z(model: mujoco.MjModel, geoms, centre_z: np.ndarray,
+             axis_z: np.ndarray) -> np.ndarray:
+    """Lowest z of each capsule or sphere in ``geoms`` (last axis) from its centre's height
+    and the vertical component of its axis (MuJoCo's ``geom_xpos[:, 2]``,
+    ``geom_xmat[:, 8]``)."""
+    half = np.where(model.geom_type[geoms] == _CAPSULE, model.geom_size[geoms, 1], 0.0)
+    return centre_z - np.abs(axis_z) * half - model.geom_size[geoms, 0]
+
+
 def geom_low_points(robot: Robot, body_pos_w: np.ndarray, body_quat_w: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
     """(T, G) lowest z of every capsule/sphere collision geom and (G,) the index of the
     foot (0 left, 1 right, -1 none) it belongs to, from body poses (T, B, 3) and (T, B, 4)."""
     model = robot.model
-    geoms = [g for g in range(model.ngeom) if model.geom(g).name.endswith("_collision")
-             and model.geom_type[g] in (_SPHERE, _CAPSULE)]
+    geoms = collision_geoms(model)
     bodies = [robot.body_names.index(model.body(model.geom_bodyid[g]).name) for g in geoms]
     frames = body_pos_w.shape[0]
     rot = Rotation.from_quat(wxyz_to_xyzw(body_quat_w[:, bodies].reshape(-1, 4)))
@@ -32,8 +46,7 @@ def geom_low_points(robot: Robot, body_pos_w: np.ndarray, body_quat_w: np.ndarra
     centre = rot.apply(local).reshape(frames, len(geoms), 3) + body_pos_w[:, bodies]
     geom_rot = Rotation.from_quat(wxyz_to_xyzw(np.tile(model.geom_quat[geoms], (frames, 1))))
     axis_z = (rot * geom_rot).apply([0.0, 0.0, 1.0])[:, 2].reshape(frames, len(geoms))
-    half = np.where(model.geom_type[geoms] == _CAPSULE, model.geom_size[geoms, 1], 0)
-    low = centre[..., 2] - np.abs(axis_z) * half - model.geom_size[geoms, 0]
+    low = lowest_z(model, geoms, centre[..., 2], axis_z)
     feet = [robot.body_names.index(b) for b in robot.foot_bodies]
     foot = np.array([feet.index(b) if b in feet else -1 for b in bodies])
     return low, foot

@@ -24,6 +24,7 @@ from ams.deploy.policy_file import PolicyFile
 from ams.motion.clip import Clip, clip_from_joints
 from ams.retarget.stream import StreamRetargeter
 from ams.robot import Robot
+from ams.robot.floor import collision_geoms, lowest_z
 from ams.robot.model import derive_after_substeps
 from ams.teleop.estimator import Person, PoseEstimator
 from ams.teleop.filter import OneEuroFilter
@@ -83,14 +84,7 @@ class Teleop:
         self.filter = OneEuroFilter(self.cfg.min_cutoff_hz, self.cfg.beta)
         self.retargeter = StreamRetargeter(robot, fps=self.cfg.retarget_fps)
         self.fk = mujoco.MjData(robot.model)
-        model = robot.model
-        capsule, sphere = int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_SPHERE)
-        self.low_geoms = np.array([g for g in range(model.ngeom)
-                                   if model.geom(g).name.endswith("_collision")
-                                   and model.geom_type[g] in (capsule, sphere)])
-        self.low_half = np.where(model.geom_type[self.low_geoms] == capsule,
-                                 model.geom_size[self.low_geoms, 1], 0.0)
-        self.low_radius = model.geom_size[self.low_geoms, 0]
+        self.low_geoms = np.array(collision_geoms(robot.model))  # the floor rule's geoms
         self.anchor = robot.body_index(policy.anchor_body)
         self.standing = robot.model.key("default").qpos.copy()
         self.legs = np.array([any(n.startswith(p) for p in LEG_PREFIXES)
@@ -177,9 +171,8 @@ class Teleop:
         held legs can change which part is lowest)."""
         self.fk.qpos[:] = q
         mujoco.mj_kinematics(self.robot.model, self.fk)
-        g = self.low_geoms  # lowest point of each capsule/sphere, as robot.floor computes it
-        axis_z = self.fk.geom_xmat[g, 8]
-        low = self.fk.geom_xpos[g, 2] - np.abs(axis_z) * self.low_half - self.low_radius
+        g = self.low_geoms
+        low = lowest_z(self.robot.model, g, self.fk.geom_xpos[g, 2], self.fk.geom_xmat[g, 8])
         q = q.copy()
         q[2] -= float(low.min())
         return {"q": q, "anchor": self.fk.xmat[self.anchor + 1].reshape(3, 3).copy(),
