@@ -116,6 +116,30 @@ def test_dagger_loss_falls_on_a_fixed_batch(teacher_run, tmp_path):
     assert losses[-1] < 0.5 * losses[0], losses
 
 
+def test_distill_settings_set_the_optimiser_steps_per_rollout(teacher_run, tmp_path):
+    """rsl-rl's default takes one optimiser step per rollout; ``--set distill_epochs=2
+    distill_gradient_length=4`` takes 2 passes × 24/4 steps, and the run records it."""
+    def steps_in_one_update(student) -> int:
+        alg, venv = student.alg, student.venv
+        obs = venv.get_observations()
+        with torch.no_grad():
+            for _ in range(student.cfg.ppo.num_steps_per_env):
+                obs, rewards, dones, extras = venv.step(alg.act(obs))
+                alg.process_env_step(obs, rewards, dones, extras)
+        alg.update()
+        state = alg.optimizer.state_dict()["state"]
+        student.env.close()
+        return int(next(iter(state.values()))["step"])
+
+    assert steps_in_one_update(session.new_student(teacher_run, tmp_path / "s1",
+                                                   **_small())) == 1
+    student = session.new_student(teacher_run, tmp_path / "s2", settings=[
+        "distill_epochs=2", "distill_gradient_length=4"], **_small())
+    train = RunDir(tmp_path / "s2").read_config()["train"]
+    assert (train["distill_epochs"], train["distill_gradient_length"]) == (2, 4)
+    assert steps_in_one_update(student) == 2 * student.cfg.ppo.num_steps_per_env // 4
+
+
 def test_cli_errors_are_one_line(library, tmp_path):
     result = run_ams("train", "--motions", library, "--out", tmp_path / "r", "--preset", "best")
     assert result.returncode == 2 and "unknown preset 'best'" in result.stderr

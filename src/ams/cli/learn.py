@@ -113,6 +113,9 @@ def distill(
     teacher_checkpoint: Annotated[str, typer.Option(
         help="The teacher's latest, best (its best frame-0 evaluation) or N (iteration N's "
              "periodic checkpoint).")] = "latest",
+    settings: Annotated[list[str] | None, typer.Option(
+        "--set", help="KEY=VALUE on top of the teacher's config, repeatable "
+                      "(distill_epochs=2, distill_gradient_length=4).")] = None,
     resume: Annotated[Path | None, typer.Option("--resume", help="Continue this run.")] = None,
 ) -> None:
     """Distil a deployable student from a teacher by DAgger."""
@@ -124,6 +127,6 @@ def distill(
         return session.new_student(teacher, out, motions, teacher_checkpoint,
                                    num_envs=num_envs,
                                    max_iterations=max_iterations, time_limit_min=time_limit,
-                                   seed=seed)
+                                   seed=seed, settings=settings)
 
     _start_or_resume(resume, new, max_iterations, time_limit, "student")

@@ -68,6 +68,11 @@ class TrainConfig:
     start_bins: StartBinsConfig | None = field(default_factory=StartBinsConfig)
     # DAgger is supervised regression: rsl-rl Distillation's 1e-3, whatever PPO's rate is.
     distill_learning_rate: float = 1e-3
+    # Passes over each rollout, and policy steps whose summed loss make one optimiser step
+    # (None: the whole rollout, rsl-rl's one step per pass): at 128 envs a rollout is only
+    # 3,072 labelled states, and one step per rollout reuses none of them.
+    distill_epochs: int = 1
+    distill_gradient_length: int | None = None
     num_envs: int = 64
     max_iterations: int = 1000
     time_limit_min: float | None = None

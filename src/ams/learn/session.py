@@ -6,7 +6,13 @@ import dataclasses
 from pathlib import Path
 
 from ams.errors import AmsError
-from ams.learn.config import TrainConfig, config_from_run, to_dict, train_config
+from ams.learn.config import (
+    TrainConfig,
+    apply_overrides,
+    config_from_run,
+    to_dict,
+    train_config,
+)
 from ams.learn.distill import Distiller
 from ams.learn.rundir import RunDir
 from ams.learn.train import Trainer, load_library_clips
@@ -32,9 +38,11 @@ def new_teacher(preset: str, motions: Path, out: Path, budget: str = "laptop",
 
 
 def new_student(teacher_run: Path, out: Path, motions: Path | None = None,
-                teacher_checkpoint: str = "latest", **overrides) -> Distiller:
+                teacher_checkpoint: str = "latest", settings: list[str] | None = None,
+                **overrides) -> Distiller:
     """``teacher_checkpoint``: latest, best (the teacher's best frame-0 evaluation) or an
-    iteration with a periodic checkpoint; the student's resume uses the same file."""
+    iteration with a periodic checkpoint; the student's resume uses the same file.
+    ``settings``: ``KEY=VALUE`` on top of the teacher's config (``ams distill --set``)."""
     teacher = RunDir(teacher_run)
     meta = teacher.read_config()
     if meta.get("kind") != "teacher":
@@ -47,6 +55,7 @@ def new_student(teacher_run: Path, out: Path, motions: Path | None = None,
     cfg = dataclasses.replace(teacher_cfg, termination_curriculum=None, assist_curriculum=None,
                               task=dataclasses.replace(teacher_cfg.task, assist=None),
                               **{k: v for k, v in overrides.items() if v is not None})
+    cfg = apply_overrides(cfg, settings) if settings else cfg
     checkpoint = teacher.checkpoint_path(teacher_checkpoint)
     state = teacher.load_checkpoint(checkpoint)
     student = Distiller(cfg, teacher_cfg, state, load_library_clips(motions), out)
