@@ -20,7 +20,7 @@ the loop's frame-0 evaluation of every training clip (ams.evaluate.curve: the pa
 ``source="episodes"`` judges motions by the training episodes that ended since the last
 update instead. Those start at random (failure-aware) frames and end on the training
 terminations, and in a 60-minute run they starved the clips that mattered: the six
-synthetic clips were "successful" from random starts, fell to p_min = 2.2 % each, and
+synthetic clips were "successful" from random starts, fell to p_min = 2.2 % each (λ = 0.2), and
 never got past their one-leg holds from frame 0, while two MoCap clips took 85 %.
 """
 
@@ -43,7 +43,12 @@ class AdaptiveSamplingConfig:
     alpha_max: float = 0.95
     w_mean: float = 0.5
     w_max: float = 0.5
-    min_prob_factor: float = 0.2  # λ: p_min = λ / N
+    # λ: p_min = λ / N; the paper does not state it. At 0.2 a clip just tracked fell to
+    # p_min within ~200 iterations and was lost again (9 clips: 0 % success from iteration
+    # 2,200 on, the three failing MoCap clips holding 68 % of the samples); 0.5 keeps it at
+    # ≥ 5.6 % (paired runs, README "Milestone 2": success 24 % vs 9 % over iterations
+    # 1,500-2,400, and 55.6 % at the 60 minutes' best).
+    min_prob_factor: float = 0.5
     fail_rate: float = 0.5  # a motion failed when more than this share of its episodes did
     source: str = "evaluation"  # or "episodes"; see the module's docstring
 
