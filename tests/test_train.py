@@ -117,8 +117,8 @@ def test_dagger_loss_falls_on_a_fixed_batch(teacher_run, tmp_path):
 
 
 def test_distill_settings_set_the_optimiser_steps_per_rollout(teacher_run, tmp_path):
-    """rsl-rl's default takes one optimiser step per rollout; ``--set distill_epochs=2
-    distill_gradient_length=4`` takes 2 passes × 24/4 steps, and the run records it."""
+    """rsl-rl's one optimiser step per rollout (``distill_gradient_length=null``), and the
+    default 2 passes × 24/4 steps; ``--set`` reaches the run's config."""
     def steps_in_one_update(student) -> int:
         alg, venv = student.alg, student.venv
         obs = venv.get_observations()
@@ -131,12 +131,12 @@ def test_distill_settings_set_the_optimiser_steps_per_rollout(teacher_run, tmp_p
         student.env.close()
         return int(next(iter(state.values()))["step"])
 
-    assert steps_in_one_update(session.new_student(teacher_run, tmp_path / "s1",
-                                                   **_small())) == 1
-    student = session.new_student(teacher_run, tmp_path / "s2", settings=[
-        "distill_epochs=2", "distill_gradient_length=4"], **_small())
-    train = RunDir(tmp_path / "s2").read_config()["train"]
-    assert (train["distill_epochs"], train["distill_gradient_length"]) == (2, 4)
+    one = session.new_student(teacher_run, tmp_path / "s1", settings=[
+        "distill_epochs=1", "distill_gradient_length=null"], **_small())
+    train = RunDir(tmp_path / "s1").read_config()["train"]
+    assert (train["distill_epochs"], train["distill_gradient_length"]) == (1, None)
+    assert steps_in_one_update(one) == 1
+    student = session.new_student(teacher_run, tmp_path / "s2", **_small())
     assert steps_in_one_update(student) == 2 * student.cfg.ppo.num_steps_per_env // 4
 
 

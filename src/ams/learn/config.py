@@ -69,10 +69,12 @@ class TrainConfig:
     # DAgger is supervised regression: rsl-rl Distillation's 1e-3, whatever PPO's rate is.
     distill_learning_rate: float = 1e-3
     # Passes over each rollout, and policy steps whose summed loss make one optimiser step
-    # (None: the whole rollout, rsl-rl's one step per pass): at 128 envs a rollout is only
-    # 3,072 labelled states, and one step per rollout reuses none of them.
-    distill_epochs: int = 1
-    distill_gradient_length: int | None = None
+    # (None: the whole rollout, rsl-rl's one step per pass). At 128 envs a rollout is
+    # 3,072 labelled states; 2 × 6 steps instead of 1 cost 0.04 s per iteration and, from
+    # the same teacher in 20 minutes, doubled the student's best success (22.2 → 44.4 %,
+    # README "Milestone 2", the student).
+    distill_epochs: int = 2
+    distill_gradient_length: int | None = 4
     num_envs: int = 64
     max_iterations: int = 1000
     time_limit_min: float | None = None
