@@ -71,8 +71,8 @@ class TrainConfig:
     # Passes over each rollout, and policy steps whose summed loss make one optimiser step
     # (None: the whole rollout, rsl-rl's one step per pass). At 128 envs a rollout is
     # 3,072 labelled states; 2 × 6 steps instead of 1 cost 0.04 s per iteration and, from
-    # the same teacher in 20 minutes, doubled the student's best success (22.2 → 44.4 %,
-    # README "Milestone 2", the student).
+    # the same teacher in 20 minutes, raised the student's best success 22.2 → 55.6 %, the
+    # teacher's (README "Milestone 2", the student).
     distill_epochs: int = 2
     distill_gradient_length: int | None = 4
     num_envs: int = 64
