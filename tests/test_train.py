@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from ams.errors import AmsError
 from ams.evaluate.policy import Policy
 from ams.learn import session
 from ams.learn.curriculum import TerminationCurriculum
@@ -138,6 +139,10 @@ def test_distill_settings_set_the_optimiser_steps_per_rollout(teacher_run, tmp_p
     assert steps_in_one_update(one) == 1
     student = session.new_student(teacher_run, tmp_path / "s2", **_small())
     assert steps_in_one_update(student) == 2 * student.cfg.ppo.num_steps_per_env // 4
+    with pytest.raises(AmsError, match="must be at least 1"):
+        session.new_student(teacher_run, tmp_path / "s0", settings=["distill_epochs=0"],
+                            **_small())
+    assert not (tmp_path / "s0").exists()
 
 
 def test_cli_errors_are_one_line(library, tmp_path):

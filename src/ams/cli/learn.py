@@ -115,7 +115,7 @@ def distill(
              "periodic checkpoint).")] = "latest",
     settings: Annotated[list[str] | None, typer.Option(
         "--set", help="KEY=VALUE on top of the teacher's config, repeatable "
-                      "(distill_epochs=2, distill_gradient_length=4).")] = None,
+                      "(distill_epochs=1, distill_learning_rate=3e-4).")] = None,
     resume: Annotated[Path | None, typer.Option("--resume", help="Continue this run.")] = None,
 ) -> None:
     """Distil a deployable student from a teacher by DAgger."""

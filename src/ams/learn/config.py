@@ -89,6 +89,14 @@ class TrainConfig:
     # decay per iteration (learn/policy_average.py); None: the trained policy itself.
     policy_average: float | None = None
 
+    def __post_init__(self) -> None:
+        # rsl-rl divides by the steps of an update and steps every `gradient_length`
+        # policy steps: zero would fail at the first update, after the run folder exists.
+        if self.distill_epochs < 1 or (self.distill_gradient_length is not None
+                                       and self.distill_gradient_length < 1):
+            raise AmsError(f"distill_epochs and distill_gradient_length must be at least 1, "
+                           f"got {self.distill_epochs} and {self.distill_gradient_length}")
+
 
 @dataclass(frozen=True)
 class TableRow:

@@ -25,7 +25,9 @@ def distill_cfg(cfg: TrainConfig, teacher_cfg: TrainConfig, ranks: Ranks = ONE_P
         "algorithm": {"class_name": "rsl_rl.algorithms.Distillation",
                       "learning_rate": cfg.distill_learning_rate,
                       "num_learning_epochs": cfg.distill_epochs,
-                      "gradient_length": cfg.distill_gradient_length or cfg.ppo.num_steps_per_env,
+                      "gradient_length": (cfg.ppo.num_steps_per_env
+                                          if cfg.distill_gradient_length is None
+                                          else cfg.distill_gradient_length),
                       "max_grad_norm": 1.0,
                       "loss_type": "mse", "use_mixed_precision": cfg.ppo.mixed_precision},
         "student": model_spec(cfg.ppo, stochastic=False),
