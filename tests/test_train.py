@@ -231,6 +231,42 @@ def test_a_stopped_and_resumed_run_matches_the_uninterrupted_one(library, tmp_pa
     assert all(torch.equal(ends[0]["policy"][k], ends[1]["policy"][k]) for k in ends[1]["policy"])
 
 
+def test_the_learning_rate_falls_linearly_over_the_budget_and_resumes(library, tmp_path):
+    """With ppo.final_lr_factor the fixed rate falls from its value to that fraction of it
+    over max_iterations; a run stopped half-way goes on where the schedule was."""
+    options = _teacher(max_iterations=4, settings=["ppo.final_lr_factor=0.1"])
+    trainer = session.new_teacher("ams", library, tmp_path / "run", **options)
+
+    def stop_after_two(iteration, logs):
+        if iteration == 2:
+            raise KeyboardInterrupt
+
+    assert trainer.train(stop_after_two) == "interrupted"
+    resumed = session.resume(tmp_path / "run")
+    assert resumed.train() == "max_iterations"
+    rates = [r["Policy/learning_rate"] for r in _rows(tmp_path / "run")]
+    base = resumed.cfg.ppo.learning_rate
+    assert rates == pytest.approx([base * (1 - 0.9 * k / 4) for k in range(4)])
+    assert resumed.alg.optimizer.param_groups[0]["lr"] == pytest.approx(rates[-1])
+    with pytest.raises(AmsError, match="final_lr_factor"):
+        session.new_teacher("ams", library, tmp_path / "bad", **_teacher(
+            settings=["ppo.final_lr_factor=0.1", "ppo.schedule=adaptive"]))
+
+
+def test_a_resumed_run_counts_the_minutes_it_already_trained(library, tmp_path):
+    """--time-limit is the run's whole training time, as --max-iterations is its whole
+    count: resuming a run that used its minutes trains no further unless given more."""
+    trainer = session.new_teacher("no-adaptive", library, tmp_path / "run", **_teacher(
+        max_iterations=10_000, time_limit_min=0.04))
+    assert trainer.train() == "time_limit"
+    done = trainer.iteration
+    assert done >= 1 and RunDir(tmp_path / "run").load_checkpoint()["trained_s"] >= 2.4
+    again = session.resume(tmp_path / "run")
+    assert again.train() == "time_limit" and again.iteration == done
+    more = session.resume(tmp_path / "run", time_limit=0.08)
+    assert more.train() == "time_limit" and more.iteration > done
+
+
 def test_a_run_killed_before_its_first_checkpoint_resumes_from_the_start(library, tmp_path):
     trainer = session.new_teacher("ams", library, tmp_path / "run", **_teacher(
         max_iterations=1))

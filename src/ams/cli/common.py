@@ -44,8 +44,9 @@ def report_warnings(caught: list[warnings.WarningMessage]) -> None:
 
 IterOpt = Annotated[int | None, typer.Option("--max-iterations", min=0,
                                              help="Stop at this iteration.")]
-TimeOpt = Annotated[float | None, typer.Option("--time-limit", min=0.0,
-                                               help="Stop after MIN minutes.")]
+TimeOpt = Annotated[float | None, typer.Option(
+    "--time-limit", min=0.0,
+    help="Stop after MIN minutes of training (a resumed run counts those it already did).")]
 EnvsOpt = Annotated[int | None, typer.Option("--num-envs", min=1, help="Parallel environments.")]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed.")]
 SaveOpt = Annotated[int | None, typer.Option(

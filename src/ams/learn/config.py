@@ -46,10 +46,18 @@ class PpoConfig:
     # the optimiser and the losses stay float32). Fast only where the CPU multiplies bf16
     # in hardware (AMX, AVX-512 BF16); elsewhere there is nothing to gain from it.
     mixed_precision: bool = False
+    # The fixed learning rate falls linearly to this fraction of itself over the run's
+    # budget (its time limit or max_iterations, whichever ends first: Trainer.progress);
+    # None: it stays constant.
+    final_lr_factor: float | None = None
 
     def __post_init__(self) -> None:
         check_choice("ppo.schedule", self.schedule, ("fixed", "adaptive"))
         check_choice("ppo.symmetry", self.symmetry, SYMMETRY_MODES)
+        if self.final_lr_factor is not None and not (
+                0.0 <= self.final_lr_factor <= 1.0 and self.schedule == "fixed"):
+            raise AmsError(f"ppo.final_lr_factor must be in [0, 1] with the fixed schedule, "
+                           f"got {self.final_lr_factor} with {self.schedule!r}")
 
 
 @dataclass

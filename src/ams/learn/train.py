@@ -110,6 +110,8 @@ class Trainer:
         self.average = PolicyAverage(self.alg.get_policy(), cfg.policy_average) \
             if cfg.policy_average is not None else None
         self.iteration = 0
+        self.base_learning_rate = float(self.alg.learning_rate)  # what an anneal starts from
+        self.trained_s = 0.0  # wall-clock seconds of training so far, across resumes
         self.outcomes = MotionOutcomes(self.env.num_motions)
         self.errors = ErrorTable({k: (v.shape[0], v.shape[1])
                                   for k, v in self.env.adaptive.sigma.items()})
@@ -133,7 +135,8 @@ class Trainer:
     def state_dict(self) -> dict:
         return {
             "algorithm": self.alg.save(), "learning_rate": self.alg.learning_rate,
-            "iteration": self.iteration, "sampling_probs": self.env.adaptive.sampling_probs.clone(),
+            "iteration": self.iteration, "trained_s": self.trained_s,
+            "sampling_probs": self.env.adaptive.sampling_probs.clone(),
             "sigma": {k: v.clone() for k, v in self.env.adaptive.sigma.items()},
             "outcomes": self.outcomes.state_dict(), "errors": self.errors.state_dict(),
             "motion_names": self.motion_names, "env_generator": self.env.generator.get_state(),
@@ -154,6 +157,7 @@ class Trainer:
         for group in self.alg.optimizer.param_groups:
             group["lr"] = state["learning_rate"]
         self.iteration = state["iteration"]
+        self.trained_s = float(state.get("trained_s", 0.0))
         self.env.adaptive.sampling_probs = state["sampling_probs"].clone()
         for key, value in state["sigma"].items():
             self.env.adaptive.sigma[key] = value.clone()
@@ -258,6 +262,28 @@ class Trainer:
         finally:
             torch.set_num_threads(threads)
 
+    def progress(self) -> float:
+        """How much of the run's budget is spent, 0 to 1: iterations of max_iterations or
+        minutes of the time limit, whichever is further on."""
+        cfg = self.cfg
+        done = self.iteration / cfg.max_iterations if cfg.max_iterations else 1.0
+        if cfg.time_limit_min:
+            done = max(done, self.trained_s / (60.0 * cfg.time_limit_min))
+        return min(done, 1.0)
+
+    def _anneal_learning_rate(self) -> None:
+        """Linear decay to ``final_lr_factor`` of the rate over the budget: smaller steps
+        as the run ends, so the policy it finishes with keeps the clips it has learned."""
+        factor = self.cfg.ppo.final_lr_factor
+        if factor is None:
+            return
+        progress = torch.tensor([self.progress()], dtype=torch.float64)
+        max_over_ranks(progress)  # one rate on every rank, whose clocks differ a little
+        rate = self.base_learning_rate * (1.0 - (1.0 - factor) * float(progress))
+        self.alg.learning_rate = rate
+        for group in self.alg.optimizer.param_groups:
+            group["lr"] = rate
+
     # -- the loop ------------------------------------------------------------------------
     def iterate(self) -> dict[str, float]:
         """One PPO iteration: rollout, update, adaptive learning; returns its scalars."""
@@ -298,6 +324,7 @@ class Trainer:
                              torch.stack(term_means).sum(0).tolist(), strict=True))
         collect = time.perf_counter() - start
         tick = time.perf_counter()
+        self._anneal_learning_rate()
         losses = self._update()
         if self.average:
             self.average.update(self.alg.get_policy())
@@ -351,7 +378,11 @@ class Trainer:
         main = self.ranks.is_main
         writer = SummaryWriter(str(self.run.tensorboard), purge_step=self.iteration) \
             if main else None
-        deadline = time.monotonic() + cfg.time_limit_min * 60 if cfg.time_limit_min else None
+        # The time limit counts the minutes a resumed run already trained, as max_iterations
+        # counts its iterations.
+        start, trained_before = time.monotonic(), self.trained_s
+        deadline = start + cfg.time_limit_min * 60 - trained_before \
+            if cfg.time_limit_min else None
         reason = "max_iterations"
         last_save = time.monotonic()
         try:
@@ -359,6 +390,7 @@ class Trainer:
                 if any_rank(bool(deadline and time.monotonic() > deadline)):
                     reason = "time_limit"  # every rank stops at the same iteration
                     break
+                self.trained_s = trained_before + time.monotonic() - start
                 logs = self.iterate()
                 if evaluate and cfg.eval_interval and self.iteration % cfg.eval_interval == 0:
                     result = evaluate(self.eval_policy())
@@ -372,6 +404,7 @@ class Trainer:
                     self.run.append_metrics({"iteration": self.iteration, **logs})
                 if progress:
                     progress(self.iteration, logs)
+                self.trained_s = trained_before + time.monotonic() - start
                 if self.iteration % cfg.save_interval == 0 or (
                         time.monotonic() - last_save > 60 * cfg.save_interval_min):
                     self.save()
@@ -379,6 +412,7 @@ class Trainer:
         except KeyboardInterrupt:
             reason = "interrupted"
         finally:
+            self.trained_s = trained_before + time.monotonic() - start
             self.save()
             self.env.close()
             if writer is not None:
