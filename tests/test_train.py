@@ -210,19 +210,26 @@ def _rows(run) -> list[dict]:
 
 
 def test_a_stopped_and_resumed_run_matches_the_uninterrupted_one(library, tmp_path):
-    """Every logged value of iterations 3-4 is identical whether or not the run stopped."""
+    """Every logged value of iterations 3-4 is identical whether or not the run stopped
+    (without a time limit, whose minutes would move the learning-rate schedule)."""
+    untimed = ["time_limit_min=null"]
     whole = session.new_teacher("ams", library, tmp_path / "whole", **_teacher(
-        max_iterations=4))
+        max_iterations=4, settings=untimed))
     whole.cfg.adaptive_sampling.interval = 1
     assert whole.train() == "max_iterations"
     parts = session.new_teacher("ams", library, tmp_path / "parts", **_teacher(
-        max_iterations=2))
+        max_iterations=4, settings=untimed))
     parts.cfg.adaptive_sampling.interval = 1
-    assert parts.train() == "max_iterations"
+
+    def stop_after_two(iteration, logs):
+        if iteration == 2:
+            raise KeyboardInterrupt  # Ctrl-C: the run's budget (and any schedule) unchanged
+
+    assert parts.train(stop_after_two) == "interrupted"
     # A crash after iteration 2's checkpoint left a row of iteration 3 behind: it goes.
     with open(tmp_path / "parts" / "metrics.jsonl", "a") as handle:
         handle.write(json.dumps({"iteration": 3, "Reward/total": -1.0}) + "\n{\"iter")
-    resumed = session.resume(tmp_path / "parts", max_iterations=4)
+    resumed = session.resume(tmp_path / "parts")
     resumed.cfg.adaptive_sampling.interval = 1
     assert resumed.train() == "max_iterations"
     assert _rows(tmp_path / "parts") == _rows(tmp_path / "whole")
@@ -234,7 +241,9 @@ def test_a_stopped_and_resumed_run_matches_the_uninterrupted_one(library, tmp_pa
 def test_the_learning_rate_falls_linearly_over_the_budget_and_resumes(library, tmp_path):
     """With ppo.final_lr_factor the fixed rate falls from its value to that fraction of it
     over max_iterations; a run stopped half-way goes on where the schedule was."""
-    options = _teacher(max_iterations=4, settings=["ppo.final_lr_factor=0.1"])
+    # No time limit: its minutes would move the rate too (Trainer.progress).
+    options = _teacher(max_iterations=4, settings=["ppo.final_lr_factor=0.1",
+                                                   "time_limit_min=null"])
     trainer = session.new_teacher("ams", library, tmp_path / "run", **options)
 
     def stop_after_two(iteration, logs):
@@ -260,10 +269,11 @@ def test_a_resumed_run_counts_the_minutes_it_already_trained(library, tmp_path):
         max_iterations=10_000, time_limit_min=0.04))
     assert trainer.train() == "time_limit"
     done = trainer.iteration
-    assert done >= 1 and RunDir(tmp_path / "run").load_checkpoint()["trained_s"] >= 2.4
+    spent = RunDir(tmp_path / "run").load_checkpoint()["trained_s"]
+    assert done >= 1 and spent >= 2.4
     again = session.resume(tmp_path / "run")
     assert again.train() == "time_limit" and again.iteration == done
-    more = session.resume(tmp_path / "run", time_limit=0.08)
+    more = session.resume(tmp_path / "run", time_limit=(spent + 2.0) / 60)
     assert more.train() == "time_limit" and more.iteration > done
 
 

@@ -160,7 +160,8 @@ class Budget:
 BUDGETS: dict[str, Budget] = {
     "laptop": Budget(num_envs=128, max_iterations=100_000, time_limit_min=55.0,
                      ppo=PpoConfig(hidden_dims=(256, 128, 128), init_std=0.5,
-                                   schedule="fixed", learning_rate=3e-4),
+                                   schedule="fixed", learning_rate=3e-4,
+                                   final_lr_factor=0.1),
                      action_offset="reference", compile=True,
                      termination_curriculum=TerminationCurriculum(start_scale=2.0,
                                                                   iterations=600),

@@ -61,3 +61,7 @@ class Distiller(Trainer):
         state = super().state_dict()
         state["teacher_config"] = self.teacher_state["config"]
         return state
+
+    def _anneal_learning_rate(self) -> None:
+        """DAgger keeps distill_learning_rate: ppo.final_lr_factor schedules PPO's rate
+        (measured on the teacher), not this regression's."""
