@@ -157,6 +157,8 @@ class Budget:
 # curriculum tracked ~3.5 % more evaluation frames after 15 minutes in two paired runs.
 # On a CPU with AMX the bfloat16 update is 27 % faster (`ams bench train`) and steps the
 # policy where the float32 one does (cosine 0.999 from the same rollout).
+# The rate falling to a tenth over the time budget, paired with a constant one on the
+# milestone-2 library (README), raised the best frame-0 success 55.6 -> 66.7 % in 60 min.
 BUDGETS: dict[str, Budget] = {
     "laptop": Budget(num_envs=128, max_iterations=100_000, time_limit_min=55.0,
                      ppo=PpoConfig(hidden_dims=(256, 128, 128), init_std=0.5,
