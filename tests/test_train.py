@@ -154,6 +154,30 @@ def test_cli_errors_are_one_line(library, tmp_path):
     assert result.returncode == 2 and "not a run folder" in result.stderr
 
 
+def test_sigterm_stops_ams_train_with_a_checkpoint(library, tmp_path):
+    """kill / timeout / a scheduler's preemption: the run saves where it is, as on Ctrl-C."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    run = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "ams.cli", "train", "--motions",
+                             str(library), "--out", str(run), "--num-envs", "4",
+                             "--max-iterations", "100000", "--no-compile"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    metrics = run / "metrics.jsonl"
+    deadline = time.monotonic() + 240
+    while not (metrics.exists() and metrics.read_text().strip()) and proc.poll() is None \
+            and time.monotonic() < deadline:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert "stopped (interrupted)" in out
+    assert RunDir(run).load_checkpoint()["iteration"] >= 1
+
+
 def test_a_run_stopped_before_its_first_iteration_still_saves(library, tmp_path):
     trainer = session.new_teacher("ams", library, tmp_path / "run", **_teacher(max_iterations=0))
     assert trainer.train() == "max_iterations"

@@ -20,10 +20,23 @@ from ams.cli.common import (
 from ams.errors import AmsError
 
 
+def _stop_on_sigterm() -> None:
+    """SIGTERM (``kill``, ``timeout``, a scheduler's preemption) stops a run as Ctrl-C does:
+    with a checkpoint to resume from, where by default it would kill the process between
+    two checkpoints."""
+    import signal
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
+
+
 def _run_training(trainer, label: str) -> None:
-    """Drive a trainer with a progress bar; Ctrl-C saves a checkpoint and stops."""
+    """Drive a trainer with a progress bar; Ctrl-C or SIGTERM saves a checkpoint and stops."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
+    _stop_on_sigterm()
     cfg = trainer.cfg
     with Progress(TextColumn(f"[bold]{label}[/]"), BarColumn(),
                   TextColumn("{task.completed}/{task.total} it"), TimeRemainingColumn(),
