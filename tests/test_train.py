@@ -2,6 +2,10 @@
 
 import json
 import math
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -39,6 +43,14 @@ def _small(**extra):
 
 def _teacher(**extra):
     return _small(compile=False, **extra)  # a 2-iteration run does not repay compiling
+
+
+def _interrupt_at(stop: int):
+    """A progress callback that presses Ctrl-C after iteration ``stop``."""
+    def interrupt(iteration, logs):
+        if iteration == stop:
+            raise KeyboardInterrupt
+    return interrupt
 
 
 @pytest.fixture(scope="module")
@@ -91,11 +103,7 @@ def test_resume_continues_iterations_and_adaptive_state(teacher_run, tmp_path):
 def test_ctrl_c_saves_a_checkpoint(library, tmp_path):
     trainer = session.new_teacher("no-adaptive", library, tmp_path / "run", **_teacher(
         max_iterations=50))
-
-    def interrupt(iteration, logs):
-        raise KeyboardInterrupt
-
-    assert trainer.train(interrupt) == "interrupted"
+    assert trainer.train(_interrupt_at(1)) == "interrupted"
     assert RunDir(tmp_path / "run").load_checkpoint()["iteration"] == 1
 
 
@@ -156,11 +164,6 @@ def test_cli_errors_are_one_line(library, tmp_path):
 
 def test_sigterm_stops_ams_train_with_a_checkpoint(library, tmp_path):
     """kill / timeout / a scheduler's preemption: the run saves where it is, as on Ctrl-C."""
-    import signal
-    import subprocess
-    import sys
-    import time
-
     run = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "ams.cli", "train", "--motions",
                              str(library), "--out", str(run), "--num-envs", "4",
@@ -244,12 +247,8 @@ def test_a_stopped_and_resumed_run_matches_the_uninterrupted_one(library, tmp_pa
     parts = session.new_teacher("ams", library, tmp_path / "parts", **_teacher(
         max_iterations=4, settings=untimed))
     parts.cfg.adaptive_sampling.interval = 1
-
-    def stop_after_two(iteration, logs):
-        if iteration == 2:
-            raise KeyboardInterrupt  # Ctrl-C: the run's budget (and any schedule) unchanged
-
-    assert parts.train(stop_after_two) == "interrupted"
+    # Ctrl-C, not a smaller --max-iterations: the run's budget (and any schedule) unchanged.
+    assert parts.train(_interrupt_at(2)) == "interrupted"
     # A crash after iteration 2's checkpoint left a row of iteration 3 behind: it goes.
     with open(tmp_path / "parts" / "metrics.jsonl", "a") as handle:
         handle.write(json.dumps({"iteration": 3, "Reward/total": -1.0}) + "\n{\"iter")
@@ -269,12 +268,7 @@ def test_the_learning_rate_falls_linearly_over_the_budget_and_resumes(library, t
     options = _teacher(max_iterations=4, settings=["ppo.final_lr_factor=0.1",
                                                    "time_limit_min=null"])
     trainer = session.new_teacher("ams", library, tmp_path / "run", **options)
-
-    def stop_after_two(iteration, logs):
-        if iteration == 2:
-            raise KeyboardInterrupt
-
-    assert trainer.train(stop_after_two) == "interrupted"
+    assert trainer.train(_interrupt_at(2)) == "interrupted"
     resumed = session.resume(tmp_path / "run")
     assert resumed.train() == "max_iterations"
     rates = [r["Policy/learning_rate"] for r in _rows(tmp_path / "run")]

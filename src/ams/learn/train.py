@@ -379,18 +379,22 @@ class Trainer:
         writer = SummaryWriter(str(self.run.tensorboard), purge_step=self.iteration) \
             if main else None
         # The time limit counts the minutes a resumed run already trained, as max_iterations
-        # counts its iterations.
+        # counts its iterations: trained_s is the run's total, kept current by clock().
         start, trained_before = time.monotonic(), self.trained_s
-        deadline = start + cfg.time_limit_min * 60 - trained_before \
-            if cfg.time_limit_min else None
+
+        def clock() -> float:
+            self.trained_s = trained_before + time.monotonic() - start
+            return self.trained_s
+
+        limit_s = cfg.time_limit_min * 60 if cfg.time_limit_min else None
         reason = "max_iterations"
         last_save = time.monotonic()
         try:
             while self.iteration < cfg.max_iterations:
-                if any_rank(bool(deadline and time.monotonic() > deadline)):
+                trained = clock()
+                if any_rank(bool(limit_s and trained > limit_s)):
                     reason = "time_limit"  # every rank stops at the same iteration
                     break
-                self.trained_s = trained_before + time.monotonic() - start
                 logs = self.iterate()
                 if evaluate and cfg.eval_interval and self.iteration % cfg.eval_interval == 0:
                     result = evaluate(self.eval_policy())
@@ -404,7 +408,7 @@ class Trainer:
                     self.run.append_metrics({"iteration": self.iteration, **logs})
                 if progress:
                     progress(self.iteration, logs)
-                self.trained_s = trained_before + time.monotonic() - start
+                clock()  # the checkpoint holds this iteration's time too
                 if self.iteration % cfg.save_interval == 0 or (
                         time.monotonic() - last_save > 60 * cfg.save_interval_min):
                     self.save()
@@ -412,7 +416,7 @@ class Trainer:
         except KeyboardInterrupt:
             reason = "interrupted"
         finally:
-            self.trained_s = trained_before + time.monotonic() - start
+            clock()
             self.save()
             self.env.close()
             if writer is not None:
