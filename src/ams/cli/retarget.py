@@ -43,6 +43,10 @@ def retarget(
         help="Frame rate of joint arrays without a .json sidecar.")] = None,
     body_model: Annotated[Path | None, typer.Option(
         "--body-model", help="Folder with the SMPL-H/SMPL-X model (--format amass).")] = None,
+    balance: Annotated[bool, typer.Option(
+        "--balance-filter/--no-balance-filter",
+        help="Shift each kept clip's pelvis (feet held) so that the centre of pressure its "
+             "inverse dynamics needs lies inside the soles on the floor.")] = True,
 ) -> None:
     """Retarget human MoCap onto the G1: IK, feet on the floor, feasibility filter.
 
@@ -76,7 +80,7 @@ def retarget(
         require_body_model(body_model)
     paths = list_sources(sources, fmt)
     jobs = [Job(p.resolve(), fmt, robot, fps, out.resolve(), skeleton, scale, source_fps,
-                body_model, up) for p in paths]
+                body_model, up, balance) for p in paths]
     with tqdm(total=len(jobs), desc="retarget", unit="clip", file=sys.stderr,
               disable=not sys.stderr.isatty()) as bar:
         def done(row: dict, messages: list[str]) -> None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -10,6 +10,7 @@ from scipy.signal import butter, filtfilt
 
 from ams.motion.clip import Clip, clip_from_joints
 from ams.motion.quat import continuous
+from ams.retarget.balance_filter import BalanceFilterReport, balance_filter
 from ams.retarget.feasibility import Measures, Report, Rules, evaluate, measure
 from ams.retarget.ik import FrameIK, solve_clip
 from ams.retarget.skeletons import SkeletonMap
@@ -29,6 +30,7 @@ class Result:
     targets: Targets  # all frames, G1 scale
     qpos: np.ndarray  # (T, nq) all frames, after grounding
     measures: Measures
+    balance: list[BalanceFilterReport] = field(default_factory=list)  # one per clip
 
     def summary(self) -> dict:
         """Per-clip numbers, over kept frames (JSON-ready)."""
@@ -45,6 +47,9 @@ class Result:
                 "contact_sole_max_m": round(float(np.abs(soles).max()) if soles.size else 0, 5),
                 "penetration_max_m": round(float(max(0.0, -m.lowest_foot[keep].min())), 5),
             })
+        if self.balance:
+            out["balance_filter"] = {c.name: r.to_json()
+                                     for c, r in zip(self.clips, self.balance, strict=True)}
         return out
 
 
@@ -113,9 +118,11 @@ def ground(qpos: np.ndarray, soles: np.ndarray, contacts: np.ndarray) -> np.ndar
 def retarget_points(name: str, origin: str, points: np.ndarray, src_fps: float,
                     robot: Robot, fps: float = 50.0, rules: Rules | None = None,
                     ik: FrameIK | None = None,
-                    smoothing_hz: float | None = SMOOTHING_HZ) -> Result:
+                    smoothing_hz: float | None = SMOOTHING_HZ,
+                    balance: bool = True) -> Result:
     """Retarget keypoints (T, K, 3) at ``src_fps`` onto ``robot`` at ``fps``, then filter
-    (``smoothing_hz=None``: no low-pass, the raw IK motion)."""
+    (``smoothing_hz=None``: no low-pass, the raw IK motion); ``balance``: each kept clip
+    through the dynamics filter (`ams.retarget.balance_filter`)."""
     ik = ik or FrameIK(robot)
     # Filtered before resampling, so that noise above the new Nyquist rate cannot alias.
     points = lowpass(points, src_fps, smoothing_hz)
@@ -129,12 +136,18 @@ def retarget_points(name: str, origin: str, points: np.ndarray, src_fps: float,
                          targets.foot_pos], axis=1)
     measures = measure(robot, ik.model, qpos, ee, targets.contacts, fps)
     report = evaluate(robot, joint_pos, joint_vel, targets.contacts, measures, fps, rules)
-    clips = [clip_from_joints(robot, name=segment_name(name, k, len(report.segments)),
-                              fps=fps, root_pos=qpos[a:b, :3], root_quat=qpos[a:b, 3:7],
-                              joint_pos=joint_pos[a:b], source="mocap",
-                              contacts=targets.contacts[a:b])
-             for k, (a, b) in enumerate(report.segments)]
-    return Result(name, origin, clips, report, targets, qpos, measures)
+    clips, balanced = [], []
+    for k, (a, b) in enumerate(report.segments):
+        piece = qpos[a:b]
+        if balance:
+            piece, filtered = balance_filter(robot, piece, targets.contacts[a:b], fps)
+            balanced.append(filtered)
+        clips.append(clip_from_joints(
+            robot, name=segment_name(name, k, len(report.segments)), fps=fps,
+            root_pos=piece[:, :3], root_quat=piece[:, 3:7],
+            joint_pos=piece[:, robot.qpos_adr], source="mocap",
+            contacts=targets.contacts[a:b]))
+    return Result(name, origin, clips, report, targets, qpos, measures, balanced)
 
 
 def segment_name(name: str, index: int, count: int) -> str:
@@ -144,7 +157,7 @@ def segment_name(name: str, index: int, count: int) -> str:
 
 def retarget_motion(human: HumanMotion, robot: Robot, fps: float = 50.0,
                     skeleton: SkeletonMap | None = None, rules: Rules | None = None,
-                    ik: FrameIK | None = None) -> Result:
+                    ik: FrameIK | None = None, balance: bool = True) -> Result:
     """Retarget one human clip (any source) onto ``robot``."""
     return retarget_points(human.name, human.origin, human.keypoints(skeleton), human.fps,
-                           robot, fps, rules, ik)
+                           robot, fps, rules, ik, balance=balance)

@@ -41,6 +41,7 @@ class Job:
     source_fps: float | None = None
     body_model: Path | None = None
     up: str | None = None
+    balance: bool = True  # the dynamics filter on each kept clip
 
 
 def read_source(job: Job) -> HumanMotion:
@@ -64,7 +65,8 @@ def run_job(job: Job) -> tuple[dict, list[Clip], list[str]]:
             human = read_source(job)
             skeleton: SkeletonMap | None = (load_map(job.skeleton)
                                             if job.skeleton and job.fmt != "bvh" else None)
-            result = retarget_motion(human, load_robot(job.robot), job.fps, skeleton)
+            result = retarget_motion(human, load_robot(job.robot), job.fps, skeleton,
+                                     balance=job.balance)
         except AmsError as exc:
             return ({"name": job.path.stem, "source": str(job.path), "frames_in": 0,
                      "frames_kept": 0, "status": "error", "reason": f"error: {exc}",
