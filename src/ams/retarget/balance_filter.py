@@ -57,7 +57,9 @@ class BalanceFilterConfig:
 
 @dataclass
 class BalanceFilterReport:
-    """Before/after of one clip: shares of supported frames with the CoP outside the soles."""
+    """Before/after of one clip: the share of its frames whose CoP lies over 5 cm outside
+    the soles the filter counts as support (labelled down or on the floor), the largest
+    pelvis shift and the largest foot displacement it made."""
 
     outside_5cm_before: float
     outside_5cm_after: float
