@@ -169,13 +169,10 @@ def _one_blas_thread_each() -> Iterator[None]:
 
 def _outcomes(robot: str, cfg: SynthConfig, seed: int, start: int, workers: int
               ) -> collections.abc.Generator[Outcome, None, None]:
-    """Outcomes of indices start, start+1, … in order (endless; the caller stops)."""
-    if workers <= 1:
-        generator = Generator(robot, cfg)
-        index = start
-        while True:
-            yield generator.generate(seed, index)
-            index += 1
+    """Outcomes of indices start, start+1, … in order (endless; the caller stops). One
+    worker too solves in a spawned process with one BLAS thread: the thread count changes
+    OpenBLAS's summation order on some CPUs (an AMD EPYC guest here), and the clips of a
+    seed must not depend on ``workers``."""
     context = multiprocessing.get_context("spawn")
     batch = 16 * workers
     with _one_blas_thread_each(), context.Pool(workers, initializer=_init_worker,
