@@ -4,7 +4,7 @@ puts the centre of pressure the motion needs back inside the soles it stands on.
 Retargeting copies the human's joint angles onto a body with other masses, and the
 low-pass leaves accelerations that a person absorbs but the G1 cannot: by the inverse
 dynamics of `ams.robot.dynamics`, the pieces of CMU 01_03 need their CoP more than 5 cm
-outside the labelled soles in 14-53 % of their frames (Boxing_Toes 26-61 %), while the
+outside the labelled soles in 14-53 % of their frames (Boxing_Toes 32-72 %), while the
 synthetic clips of Algorithm 1 need 0 %. A policy then has to leave the reference in every
 such frame, where the reward pays it to stay on it.
 
