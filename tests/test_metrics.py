@@ -37,6 +37,18 @@ def test_one_frame_beyond_half_a_metre_is_a_failure():
     assert evaluate_rollout(r).success
 
 
+def test_a_failure_says_whether_the_robot_drifted_or_fell():
+    drifted = _rollout(offset=(0.45, 0.3, 0.0))  # upright, 0.54 m off: every body alike
+    assert evaluate_rollout(drifted).failure_cause == "drift"
+    fallen = _rollout()
+    fallen.body_pos = fallen.body_pos.copy()
+    fallen.body_pos[20:, 1:, 2] = 0.1  # every body but the root on the floor
+    fallen.body_pos[20:, 1:, :2] += 0.4
+    m = evaluate_rollout(fallen)
+    assert not m.success and m.failure_cause == "fall"
+    assert evaluate_rollout(_rollout()).failure_cause == ""
+
+
 def test_sliding_foot_in_contact_gives_its_speed():
     r = _rollout()
     r.foot_vel[:, 0] = [0.2, 0.0, 0.0]  # left foot slides at 0.2 m/s in contact
@@ -119,6 +131,7 @@ def test_eval_writes_metrics_csv_and_rollouts_that_recompute(tmp_path, g1_23):
                                              data["ref_contacts"], data["foot_vel"]))
         assert again.g_mpjpe_mm == pytest.approx(float(row["g_mpjpe_mm"]))
         assert again.frames == int(row["frames"])
+        assert again.failure_cause == row["failure_cause"]
 
 
 @pytest.mark.slow

@@ -5,6 +5,9 @@ frame, root first), measured and reference foot contacts, and the feet's velocit
 
 - Success: a rollout fails at the first frame whose mean body-position deviation exceeds
   0.5 m; errors of a failed rollout are counted up to and including that frame.
+- Failure cause (ours, not the paper's): "drift" when less than half of that frame's
+  deviation is the body's own shape (root-relative error), so the robot is upright but in
+  the wrong place, as after jumps landed short; "fall" otherwise.
 - g-MPJPE (mm): mean ‖p − p̂‖ over bodies and frames, world frame.
 - MPJPE (mm): the same after subtracting each side's root position.
 - Contact mismatch (%): frames where any foot's measured contact differs from the label.
@@ -21,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ams.task.config import FAILURE_DEVIATION_M
+
+DRIFT_SHAPE_SHARE = 0.5  # a failure under this share of shape error is a drift
 
 
 @dataclass
@@ -48,6 +53,7 @@ class RolloutMetrics:
     contact_mismatch_pct: float
     slippage_m_s: float
     max_deviation_m: float = 0.0  # the worst frame's mean body error, up to the failure
+    failure_cause: str = ""  # "", "drift" or "fall" (module docstring)
     # Sums for frame-weighted aggregation.
     g_sum: float = 0.0
     l_sum: float = 0.0
@@ -66,6 +72,8 @@ def evaluate_rollout(r: Rollout, threshold: float = FAILURE_DEVIATION_M) -> Roll
     local = np.linalg.norm((r.body_pos - r.body_pos[:, :1]) - (r.ref_body_pos
                                                               - r.ref_body_pos[:, :1]), axis=-1)
     local = local[:frames]
+    cause = "" if success else (
+        "drift" if local[-1].mean() < DRIFT_SHAPE_SHARE * deviation[frames - 1] else "fall")
     mismatch = np.any(r.contacts[:frames] != r.ref_contacts[:frames], axis=1)
     in_contact = r.contacts[:frames]
     speed = np.linalg.norm(r.foot_vel[:frames, :, :2], axis=-1)
@@ -77,6 +85,7 @@ def evaluate_rollout(r: Rollout, threshold: float = FAILURE_DEVIATION_M) -> Roll
         contact_mismatch_pct=float(mismatch.mean() * 100),
         slippage_m_s=slip_sum / samples if samples else 0.0,
         max_deviation_m=float(deviation[:frames].max()) if frames else 0.0,
+        failure_cause=cause,
         g_sum=float(error.mean(axis=1).sum()), l_sum=float(local.mean(axis=1).sum()),
         mismatch_frames=int(mismatch.sum()), slip_sum=slip_sum, contact_samples=samples)
 

@@ -23,7 +23,7 @@ from ams.motion.library import Library
 from ams.task.config import Runtime
 
 PER_MOTION_FIELDS = ("name", "source", "split", "success", "frames", "g_mpjpe_mm", "mpjpe_mm",
-                     "contact_mismatch_pct", "slippage_m_s")
+                     "contact_mismatch_pct", "slippage_m_s", "failure_cause")
 
 
 def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | None = None,
