@@ -39,13 +39,18 @@ def test_one_frame_beyond_half_a_metre_is_a_failure():
 
 def test_a_failure_says_whether_the_robot_drifted_or_fell():
     drifted = _rollout(offset=(0.45, 0.3, 0.0))  # upright, 0.54 m off: every body alike
+    drifted.ref_body_pos[:, 0, 2] = drifted.body_pos[:, 0, 2] = 0.75
     assert evaluate_rollout(drifted).failure_cause == "drift"
-    fallen = _rollout()
-    fallen.body_pos = fallen.body_pos.copy()
-    fallen.body_pos[20:, 1:, 2] = 0.1  # every body but the root on the floor
-    fallen.body_pos[20:, 1:, :2] += 0.4
+    fallen = _rollout(frames=100)
+    fallen.ref_body_pos[:, 0, 2] = 0.75
+    fallen.body_pos = fallen.ref_body_pos.copy()
+    fallen.body_pos[40:] += [0.6, 0.0, 0.0]  # pushed 0.6 m at frame 40 ...
+    fallen.body_pos[70:, 0, 2] = 0.1  # ... and on the floor 0.6 s later
     m = evaluate_rollout(fallen)
-    assert not m.success and m.failure_cause == "fall"
+    assert not m.success and m.frames == 41 and m.failure_cause == "fall"
+    fallen.body_pos[70:, 0, 2] = 0.75
+    fallen.body_pos[95:, 0, 2] = 0.1  # on the floor only 1.1 s later: a drift first
+    assert evaluate_rollout(fallen).failure_cause == "drift"
     assert evaluate_rollout(_rollout()).failure_cause == ""
 
 
@@ -128,7 +133,8 @@ def test_eval_writes_metrics_csv_and_rollouts_that_recompute(tmp_path, g1_23):
             again = evaluate_rollout(Rollout(row["name"], str(data["source"]),
                                              str(data["split"]), data["body_pos"],
                                              data["ref_body_pos"], data["contacts"],
-                                             data["ref_contacts"], data["foot_vel"]))
+                                             data["ref_contacts"], data["foot_vel"],
+                                             fps=float(data["fps"])))
         assert again.g_mpjpe_mm == pytest.approx(float(row["g_mpjpe_mm"]))
         assert again.frames == int(row["frames"])
         assert again.failure_cause == row["failure_cause"]

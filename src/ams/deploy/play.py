@@ -118,4 +118,4 @@ def play_clip(player: Player, clip: Clip, split: str = "train") -> Rollout:
                                                                            strict=True))
     return Rollout(name=clip.name, source=clip.source, split=split, body_pos=pos,
                    ref_body_pos=ref, contacts=contacts, ref_contacts=ref_contacts,
-                   foot_vel=foot_vel)
+                   foot_vel=foot_vel, fps=clip.fps)

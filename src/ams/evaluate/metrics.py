@@ -5,9 +5,10 @@ frame, root first), measured and reference foot contacts, and the feet's velocit
 
 - Success: a rollout fails at the first frame whose mean body-position deviation exceeds
   0.5 m; errors of a failed rollout are counted up to and including that frame.
-- Failure cause (ours, not the paper's): "drift" when less than half of that frame's
-  deviation is the body's own shape (root-relative error), so the robot is upright but in
-  the wrong place, as after jumps landed short; "fall" otherwise.
+- Failure cause (ours, not the paper's): "fall" when within a second of the failure frame
+  the pelvis drops below half the reference's pelvis height; "drift" otherwise: the robot
+  is upright but in the wrong place, as after jumps landed short. (The rollout runs to the
+  clip's end, so the frames after a failure are there to look at.)
 - g-MPJPE (mm): mean ‖p − p̂‖ over bodies and frames, world frame.
 - MPJPE (mm): the same after subtracting each side's root position.
 - Contact mismatch (%): frames where any foot's measured contact differs from the label.
@@ -25,7 +26,8 @@ import numpy as np
 
 from ams.task.config import FAILURE_DEVIATION_M
 
-DRIFT_SHAPE_SHARE = 0.5  # a failure under this share of shape error is a drift
+FALL_WINDOW_S = 1.0  # a fall shows within this time of the failure frame ...
+FALL_HEIGHT_SHARE = 0.5  # ... as the pelvis below this share of the reference's height
 
 
 @dataclass
@@ -39,6 +41,7 @@ class Rollout:
     ref_contacts: np.ndarray  # (T, 2) bool
     foot_vel: np.ndarray  # (T, 2, 3)
     qpos: np.ndarray | None = None  # (T, nq) the robot's MuJoCo state, for `ams view`
+    fps: float = 50.0  # frames per second of the arrays (the clip's)
 
 
 @dataclass
@@ -72,8 +75,7 @@ def evaluate_rollout(r: Rollout, threshold: float = FAILURE_DEVIATION_M) -> Roll
     local = np.linalg.norm((r.body_pos - r.body_pos[:, :1]) - (r.ref_body_pos
                                                               - r.ref_body_pos[:, :1]), axis=-1)
     local = local[:frames]
-    cause = "" if success else (
-        "drift" if local[-1].mean() < DRIFT_SHAPE_SHARE * deviation[frames - 1] else "fall")
+    cause = "" if success else _failure_cause(r, frames - 1)
     mismatch = np.any(r.contacts[:frames] != r.ref_contacts[:frames], axis=1)
     in_contact = r.contacts[:frames]
     speed = np.linalg.norm(r.foot_vel[:frames, :, :2], axis=-1)
@@ -88,6 +90,12 @@ def evaluate_rollout(r: Rollout, threshold: float = FAILURE_DEVIATION_M) -> Roll
         failure_cause=cause,
         g_sum=float(error.mean(axis=1).sum()), l_sum=float(local.mean(axis=1).sum()),
         mismatch_frames=int(mismatch.sum()), slip_sum=slip_sum, contact_samples=samples)
+
+
+def _failure_cause(r: Rollout, frame: int) -> str:
+    window = slice(frame, frame + max(1, round(FALL_WINDOW_S * r.fps)) + 1)
+    pelvis, ref_pelvis = r.body_pos[window, 0, 2], r.ref_body_pos[window, 0, 2]
+    return "fall" if np.any(pelvis < FALL_HEIGHT_SHARE * ref_pelvis) else "drift"
 
 
 def aggregate(results: list[RolloutMetrics]) -> dict[str, float]:

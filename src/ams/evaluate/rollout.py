@@ -67,5 +67,6 @@ def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
                 name=clip.name, source=clip.source, split=splits[start + i],
                 body_pos=stacked["pos"][i, :frames], ref_body_pos=stacked["ref"][i, :frames],
                 contacts=stacked["c"][i, :frames], ref_contacts=stacked["rc"][i, :frames],
-                foot_vel=stacked["v"][i, :frames], qpos=stacked["q"][i, :frames]))
+                foot_vel=stacked["v"][i, :frames], qpos=stacked["q"][i, :frames],
+                fps=clip.fps))
     return rollouts

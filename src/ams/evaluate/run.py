@@ -72,7 +72,8 @@ def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | Non
             arrays: dict[str, Any] = {
                 "body_pos": rollout.body_pos, "ref_body_pos": rollout.ref_body_pos,
                 "contacts": rollout.contacts, "ref_contacts": rollout.ref_contacts,
-                "foot_vel": rollout.foot_vel, "source": rollout.source, "split": rollout.split}
+                "foot_vel": rollout.foot_vel, "source": rollout.source, "split": rollout.split,
+                "fps": rollout.fps}
             if rollout.qpos is not None:
                 arrays["qpos"] = rollout.qpos
             with atomic_write(out / "rollouts" / f"{rollout.name}.npz") as handle:
