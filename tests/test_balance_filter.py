@@ -10,7 +10,7 @@ import pytest
 from ams.assets import cmu_bvh
 from ams.motion.clip import Clip
 from ams.motion.validate import check_clip
-from ams.retarget.balance_filter import balance_filter
+from ams.retarget.balance_filter import LEG_JOINT_WORDS, REPORT_LEVEL_M, balance_filter
 from ams.retarget.pipeline import Result, retarget_points
 from ams.retarget.sources import read_bvh
 from ams.robot import Robot
@@ -33,10 +33,11 @@ def both(g1_23: Robot) -> tuple[Result, Result]:
 
 
 def _outside_share(robot: Robot, clip: Clip) -> float:
-    """Share of frames whose required CoP is over 5 cm outside the labelled soles, by the
-    inverse dynamics the retargeting's balance rule reads (not the filter's own measure)."""
+    """Share of frames whose required CoP is over REPORT_LEVEL_M (5 cm) outside the labelled
+    soles, by the inverse dynamics the retargeting's balance rule reads (not the filter's
+    own measure)."""
     return dynamic_report(robot, clip.root_pos, clip.root_quat, clip.joint_pos,
-                          clip.contacts, clip.fps).share_beyond(0.05)
+                          clip.contacts, clip.fps).share_beyond(REPORT_LEVEL_M)
 
 
 def test_cop_moves_into_the_soles(both: tuple[Result, Result], g1_23: Robot) -> None:
@@ -62,7 +63,7 @@ def test_only_the_pelvis_moves_and_the_feet_stay(both: tuple[Result, Result],
         np.testing.assert_allclose(b.root_pos[:, 2], a.root_pos[:, 2])
         np.testing.assert_allclose(b.root_quat, a.root_quat, atol=1e-12)
         arms = [i for i, n in enumerate(g1_23.joint_names)
-                if not any(w in n for w in ("hip", "knee", "ankle"))]
+                if not any(w in n for w in LEG_JOINT_WORDS)]
         np.testing.assert_allclose(b.joint_pos[:, arms], a.joint_pos[:, arms])
         # Stance feet hold their place on the floor (the ankle roll's soft range of
         # ±0.24 rad bounds how far the pelvis can move sideways over a planted foot).

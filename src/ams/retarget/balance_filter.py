@@ -29,7 +29,7 @@ import numpy as np
 from scipy.sparse import diags, vstack
 from scipy.sparse.linalg import spsolve
 
-from ams.robot.dynamics import GRAVITY, ground_wrench
+from ams.robot.dynamics import EXCURSION_LEVELS_M, GRAVITY, ground_wrench
 from ams.robot.floor import FLOOR_TOLERANCE_M
 from ams.robot.model import Robot
 from ams.robot.support import sole, sole_corners_world, support_distance
@@ -37,6 +37,7 @@ from ams.robot.support import sole, sole_corners_world, support_distance
 LEG_JOINT_WORDS = ("hip", "knee", "ankle")
 LEG_DAMPING = 1e-3  # Levenberg damping of the leg solve (straight knees are singular)
 LEG_STEP_RAD = 0.1  # largest joint change per Gauss-Newton step
+REPORT_LEVEL_M = EXCURSION_LEVELS_M[1]  # the report's excursion level (5 cm)
 
 
 @dataclass(frozen=True)
@@ -57,9 +58,9 @@ class BalanceFilterConfig:
 
 @dataclass
 class BalanceFilterReport:
-    """Before/after of one clip: the share of its frames whose CoP lies over 5 cm outside
-    the soles the filter counts as support (labelled down or on the floor), the largest
-    pelvis shift and the largest foot displacement it made."""
+    """Before/after of one clip: the share of its frames whose CoP lies over REPORT_LEVEL_M
+    (5 cm) outside the soles the filter counts as support (labelled down or on the floor),
+    the largest pelvis shift and the largest foot displacement it made."""
 
     outside_5cm_before: float
     outside_5cm_after: float
@@ -79,25 +80,28 @@ def balance_filter(robot: Robot, qpos: np.ndarray, contacts: np.ndarray, fps: fl
     feet = [robot.model.body(b).id for b in robot.foot_bodies]
     legs = np.array([i for i, name in enumerate(robot.joint_names)
                      if any(word in name for word in LEG_JOINT_WORDS)])
-    target_feet = _feet(robot, qpos)
+    target_feet = _kinematics(robot, qpos)[:2]
     # A foot can push wherever its sole is on the floor, whatever the human labels said.
     contacts = contacts | (_sole_heights(robot, *target_feet) < FLOOR_TOLERANCE_M)
     out = qpos.copy()
     shift = np.zeros((len(qpos), 2))
     best, best_score, before = out, np.inf, None
     for k in range(cfg.passes + 1):
-        cop, airborne, com_z = _cop(robot, out, fps)
+        pos, mat, com_z = _kinematics(robot, out)  # one pass feeds every measure below
+        wrench = ground_wrench(robot, out, fps)
+        cop, airborne = np.nan_to_num(wrench.cop), wrench.airborne
         supported = ~airborne & contacts.any(1)
-        outside = _outside(robot, out, cop, contacts, supported)
+        outside = np.where(supported, np.nan_to_num(
+            support_distance(robot, cop, pos, mat, contacts)), 0.0)
         score = float(np.mean(outside))  # the mean excursion: the pass to keep
+        share = float(np.mean(supported & (outside > REPORT_LEVEL_M)))
         if before is None:
-            before = float(np.mean(supported & (outside > 0.05)))
+            before = share
         if score < best_score:
-            best, best_score = out, score
-            best_outside = float(np.mean(supported & (outside > 0.05)))
+            best, best_score, best_outside, best_feet = out, score, share, pos
         if k == cfg.passes:
             break
-        goal = _cop_goal(robot, out, cop, contacts, supported, cfg.margin_m)
+        goal = _cop_goal(robot, pos, mat, cop, contacts, supported, cfg.margin_m)
         goal *= np.minimum(1.0, cfg.max_goal_m / np.maximum(
             np.linalg.norm(goal, axis=1, keepdims=True), 1e-12))
         step = _solve_shift(goal, supported, outside > 0, airborne, shift, com_z, fps, cfg)
@@ -105,36 +109,27 @@ def balance_filter(robot: Robot, qpos: np.ndarray, contacts: np.ndarray, fps: fl
         out = qpos.copy()
         out[:, :2] += shift
         out = _hold_feet(robot, out, target_feet, feet, legs, cfg.leg_iterations)
-    foot_error = np.linalg.norm(_feet(robot, best)[0] - target_feet[0], axis=-1).max()
+    foot_error = np.linalg.norm(best_feet - target_feet[0], axis=-1).max()
     moved = np.linalg.norm(best[:, :2] - qpos[:, :2], axis=1).max()
     return best, BalanceFilterReport(before or 0.0, best_outside, float(moved),
                                      float(foot_error))
 
 
-def _cop(robot: Robot, qpos: np.ndarray, fps: float
-         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    wrench = ground_wrench(robot, qpos, fps)
-    com_z = np.empty(len(qpos))
+def _kinematics(robot: Robot, qpos: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Foot body positions (T, 2, 3) and rotations (T, 2, 3, 3), from the model the leg
+    solve moves (the same frames it holds), and the whole-body CoM height (T,)."""
     model, data = robot.model, mujoco.MjData(robot.model)
+    feet = [robot.model.body(b).id for b in robot.foot_bodies]
+    pos, mat = np.empty((len(qpos), 2, 3)), np.empty((len(qpos), 2, 3, 3))
+    com_z = np.empty(len(qpos))
     for t, q in enumerate(qpos):
         data.qpos[:] = q
         mujoco.mj_kinematics(model, data)
         mujoco.mj_comPos(model, data)
-        com_z[t] = data.subtree_com[0, 2]
-    return np.nan_to_num(wrench.cop), wrench.airborne, com_z
-
-
-def _feet(robot: Robot, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Foot body positions (T, 2, 3) and rotations (T, 2, 3, 3), from the model the leg
-    solve moves (the same frames it holds)."""
-    model, data = robot.model, mujoco.MjData(robot.model)
-    feet = [robot.model.body(b).id for b in robot.foot_bodies]
-    pos, mat = np.empty((len(qpos), 2, 3)), np.empty((len(qpos), 2, 3, 3))
-    for t, q in enumerate(qpos):
-        data.qpos[:] = q
-        mujoco.mj_kinematics(model, data)
         pos[t], mat[t] = data.xpos[feet], data.xmat[feet].reshape(2, 3, 3)
-    return pos, mat
+        com_z[t] = data.subtree_com[0, 2]
+    return pos, mat, com_z
 
 
 def _sole_heights(robot: Robot, pos: np.ndarray, mat: np.ndarray) -> np.ndarray:
@@ -142,18 +137,11 @@ def _sole_heights(robot: Robot, pos: np.ndarray, mat: np.ndarray) -> np.ndarray:
     return pos[..., 2] + (mat @ sole(robot).centre)[..., 2]
 
 
-def _outside(robot: Robot, qpos: np.ndarray, cop: np.ndarray, contacts: np.ndarray,
-             supported: np.ndarray) -> np.ndarray:
-    pos, mat = _feet(robot, qpos)
-    distance = support_distance(robot, cop, pos, mat, contacts)
-    return np.where(supported, np.nan_to_num(distance), 0.0)
-
-
-def _cop_goal(robot: Robot, qpos: np.ndarray, cop: np.ndarray, contacts: np.ndarray,
-              supported: np.ndarray, margin: float) -> np.ndarray:
+def _cop_goal(robot: Robot, pos: np.ndarray, mat: np.ndarray, cop: np.ndarray,
+              contacts: np.ndarray, supported: np.ndarray, margin: float) -> np.ndarray:
     """Per frame, the CoP change (T, 2) that brings it ``margin`` inside the soles in
-    contact (0 where it is inside already or nothing supports)."""
-    pos, mat = _feet(robot, qpos)
+    contact (0 where it is inside already or nothing supports), for feet at ``pos``,
+    ``mat``."""
     corners = sole_corners_world(robot, pos, mat)  # (T, 2, 4, 2)
     goal = np.zeros_like(cop)
     for t in np.flatnonzero(supported):
