@@ -1,5 +1,7 @@
 """Adaptive sampling and adaptive reward shaping on hand-built error tables."""
 
+import dataclasses
+
 import pytest
 import torch
 
@@ -70,6 +72,38 @@ def test_minimum_probability_floor_and_unseen_motions():
     clamped = raw.clamp(min=0.5 / 3)
     torch.testing.assert_close(p, clamped / clamped.sum())
     assert p[1] == p[2] > 0  # the unseen motion is floored, never dropped
+
+
+def test_ranking_within_source_stops_a_tracked_mocap_clip_growing_like_a_failure():
+    # Three synthetic successes (errors 1, 2, 3) and one MoCap success with 5× the error.
+    errors = [1.0, 2.0, 3.0, 10.0]
+    args = ([0.25] * 4, [False] * 4, errors, errors)
+    pooled = _update(*args)
+    assert pooled[3] > 0.25 and pooled[0] < 0.25  # the paper's rule: MoCap "poor"
+    cfg = dataclasses.replace(CFG, rank_within_source=True)
+    source = torch.tensor([1, 1, 1, 0])  # synthetic, synthetic, synthetic, MoCap
+    ranked = update_probabilities(*(torch.tensor(a) for a in args),
+                                  torch.ones(4, dtype=torch.bool), cfg, source=source)
+    # Alone in its source the MoCap clip is neither poor nor good: factor 1; the synthetic
+    # clips are ranked among themselves (motion 0 good, 2 poor).
+    assert ranked[0] < ranked[1] < ranked[2]
+    g = torch.tensor([0.5, 1.0, 2.0, 1.0])
+    torch.testing.assert_close(ranked, (g / g.sum()).float())
+
+
+def test_a_relapsed_motion_restarts_from_a_share_of_uniform():
+    cfg = dataclasses.replace(CFG, refail_share=1.0, min_prob_factor=0.0)
+    p = torch.tensor([0.02, 0.49, 0.49])
+    failed = torch.tensor([True, True, False])
+    errors = torch.tensor([1.0, 1.0, 1.0])
+    seen = torch.ones(3, dtype=torch.bool)
+    before = torch.tensor([False, True, False])  # motion 0 succeeded last time: a relapse
+    new = update_probabilities(p, failed, errors, errors, seen, cfg, failed_before=before)
+    raw = torch.tensor([1 / 3, 0.49, 0.49]) * torch.tensor([2.0, 2.0, 1.0])
+    torch.testing.assert_close(new, (raw / raw.sum()).float())
+    chronic = update_probabilities(p, failed, errors, errors, seen, cfg,
+                                   failed_before=torch.ones(3, dtype=torch.bool))
+    assert chronic[0] < 0.03  # a motion that failed all along keeps its share
 
 
 def test_motion_outcomes_summarise_episodes():

@@ -238,8 +238,10 @@ def _rows(run) -> list[dict]:
 
 def test_a_stopped_and_resumed_run_matches_the_uninterrupted_one(library, tmp_path):
     """Every logged value of iterations 3-4 is identical whether or not the run stopped
-    (without a time limit, whose minutes would move the learning-rate schedule)."""
-    untimed = ["time_limit_min=null"]
+    (without a time limit, whose minutes would move the learning-rate schedule), with the
+    adaptive-sampling state a relapse needs (refail_share) carried across the stop."""
+    untimed = ["time_limit_min=null", "adaptive_sampling.rank_within_source=true",
+               "adaptive_sampling.refail_share=1.0"]
     whole = session.new_teacher("ams", library, tmp_path / "whole", **_teacher(
         max_iterations=4, settings=untimed))
     whole.cfg.adaptive_sampling.interval = 1

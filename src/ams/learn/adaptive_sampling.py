@@ -14,6 +14,14 @@ with r_poor = (e − τ_poor)/(e_max − τ_poor) and r_good = (τ_good − e)/(
 e_max, e_min the extremes among the successful motions of this evaluation. Then normalise,
 clamp to p_min = λ/N and renormalise. Motions not seen since the last update keep p_i.
 
+Two departures, each a setting (README "Milestone 2": why a synthetic clip is lost late):
+``rank_within_source`` takes the percentiles among the successful motions of the same data
+source, since a MoCap clip tracked end to end has 2-5× a synthetic clip's error and was
+otherwise always "poor" (it grew like a failure while every tracked synthetic clip decayed
+to p_min in two evaluations); ``refail_share`` lifts a motion that fails after it
+succeeded at the previous judgement to at least that share of 1/N before the update, where
+×γ_fail alone kept it near p_min beside the motions that failed all along.
+
 "Failed motions during evaluation": by default (``source="evaluation"``) the outcomes are
 the loop's frame-0 evaluation of every training clip (ams.evaluate.curve: the paper's
 0.5 m rule, the errors up to the failure frame), so the update runs once per evaluation.
@@ -50,6 +58,8 @@ class AdaptiveSamplingConfig:
     # 1,500-2,400, and 55.6 % at the 60 minutes' best).
     min_prob_factor: float = 0.5
     fail_rate: float = 0.5  # a motion failed when more than this share of its episodes did
+    rank_within_source: bool = False  # percentiles per data source (module docstring)
+    refail_share: float | None = None  # a relapsed motion restarts from ≥ this × 1/N
     source: str = "evaluation"  # or "episodes"; see the module's docstring
 
     def __post_init__(self) -> None:
@@ -73,20 +83,31 @@ def adjustment(e: torch.Tensor, tau_poor: float, tau_good: float, e_max: float, 
 
 def update_probabilities(p: torch.Tensor, failed: torch.Tensor, e_mean: torch.Tensor,
                          e_max: torch.Tensor, seen: torch.Tensor,
-                         cfg: AdaptiveSamplingConfig) -> torch.Tensor:
-    """New sampling probabilities (M,) from one evaluation; all inputs are (M,)."""
+                         cfg: AdaptiveSamplingConfig, source: torch.Tensor | None = None,
+                         failed_before: torch.Tensor | None = None) -> torch.Tensor:
+    """New sampling probabilities (M,) from one evaluation; all inputs are (M,).
+    ``source``: a data-source id per motion (for ``rank_within_source``);
+    ``failed_before``: the previous judgement's outcome (for ``refail_share``)."""
     p = p.double().clone()
     factor = torch.ones_like(p)
     success = seen & ~failed
-    if success.any():
+    groups = torch.zeros_like(failed, dtype=torch.long) if source is None or not \
+        cfg.rank_within_source else source.long()
+    for group in groups.unique():
+        ranked = success & (groups == group)
+        if not ranked.any():
+            continue
         for errors, weight in ((e_mean.double(), cfg.w_mean), (e_max.double(), cfg.w_max)):
-            ok = errors[success]
+            ok = errors[ranked]
             tau_poor = float(torch.quantile(ok, 0.75))
             tau_good = float(torch.quantile(ok, 0.25))
             f = adjustment(errors, tau_poor, tau_good, float(ok.max()), float(ok.min()), cfg)
-            factor += weight * (f - 1.0)
+            factor = torch.where(ranked, factor + weight * (f - 1.0), factor)
     factor = torch.where(seen & failed, torch.full_like(p, cfg.gamma_fail),
                          torch.where(success, factor, torch.ones_like(p)))
+    if cfg.refail_share is not None and failed_before is not None:
+        relapsed = seen & failed & ~failed_before
+        p = torch.where(relapsed, p.clamp(min=cfg.refail_share / len(p)), p)
     p = p * factor
     p = p / p.sum()
     p = p.clamp(min=cfg.min_prob_factor / len(p))

@@ -125,6 +125,9 @@ class Trainer:
         self.motion_names = self.env.bank.names
         self.update_threads = os.cpu_count() or 1
         self.best_score: tuple[float, float] | None = None  # of the best frame-0 evaluation
+        # Each motion's outcome at the last adaptive-sampling judgement (refail_share);
+        # before the first every motion counts as failed, so none is a relapse.
+        self.failed_before = torch.ones(self.env.num_motions, dtype=torch.bool)
         self.sampling_from_evaluation = False  # set by train(), which knows its evaluator
 
     def build_algorithm(self):
@@ -143,6 +146,7 @@ class Trainer:
             "torch_rng": torch.get_rng_state(), "config": to_dict(self.cfg),
             "start_bins": self.start_bins.state_dict() if self.start_bins else None,
             "best_score": list(self.best_score) if self.best_score else None,
+            "failed_before": self.failed_before.clone(),
             AVERAGE_KEY: self.average.state_dict() if self.average else None,
             # The robots mid-episode and the observations the next rollout starts from.
             "env": self.env.state_dict(), "observations": dict(self.venv._obs),
@@ -168,6 +172,8 @@ class Trainer:
             torch.set_rng_state(state["torch_rng"])
         if self.average and state.get(AVERAGE_KEY):
             self.average.load_state_dict(state[AVERAGE_KEY])
+        if "failed_before" in state:
+            self.failed_before = state["failed_before"].clone()
         best = state.get("best_score")
         self.best_score = (float(best[0]), float(best[1])) if best else None
         if self.start_bins and state.get("start_bins"):
@@ -240,7 +246,9 @@ class Trainer:
         if sampling is None or not seen.any():
             return
         self.env.adaptive.sampling_probs = update_probabilities(
-            self.env.adaptive.sampling_probs, failed, e_mean, e_max, seen, sampling)
+            self.env.adaptive.sampling_probs, failed, e_mean, e_max, seen, sampling,
+            source=self.env.bank.is_synthetic, failed_before=self.failed_before)
+        self.failed_before = torch.where(seen, failed, self.failed_before)
         if self.ranks.is_main:
             self.run.append_line("sampling_history.jsonl", {
                 "iteration": self.iteration, "motions": self.motion_names,
