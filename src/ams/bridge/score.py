@@ -39,4 +39,4 @@ def score_run(record: dict, summary: dict, clip: Clip, body_names: list[str],
     return evaluate_rollout(Rollout(
         name=clip.name, source=clip.source, split="robot-sim", body_pos=body[1:, index],
         ref_body_pos=ref[1:, index], contacts=record["foot_force"][rows][1:] > threshold,
-        ref_contacts=clip.contacts[frames][1:], foot_vel=foot_vel))
+        ref_contacts=clip.contacts[frames][1:], foot_vel=foot_vel, fps=clip.fps))

@@ -80,14 +80,16 @@ def balance_filter(robot: Robot, qpos: np.ndarray, contacts: np.ndarray, fps: fl
     feet = [robot.model.body(b).id for b in robot.foot_bodies]
     legs = np.array([i for i, name in enumerate(robot.joint_names)
                      if any(word in name for word in LEG_JOINT_WORDS)])
-    target_feet = _kinematics(robot, qpos)[:2]
+    unfiltered = _kinematics(robot, qpos)
+    target_feet = unfiltered[:2]
     # A foot can push wherever its sole is on the floor, whatever the human labels said.
     contacts = contacts | (_sole_heights(robot, *target_feet) < FLOOR_TOLERANCE_M)
     out = qpos.copy()
     shift = np.zeros((len(qpos), 2))
     best, best_score, before = out, np.inf, None
     for k in range(cfg.passes + 1):
-        pos, mat, com_z = _kinematics(robot, out)  # one pass feeds every measure below
+        # One kinematics pass feeds every measure below (pass 0 is the unfiltered motion).
+        pos, mat, com_z = unfiltered if k == 0 else _kinematics(robot, out)
         wrench = ground_wrench(robot, out, fps)
         cop, airborne = np.nan_to_num(wrench.cop), wrench.airborne
         supported = ~airborne & contacts.any(1)
