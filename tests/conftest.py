@@ -75,6 +75,23 @@ def swapped_joint_policy(source: Path, target: Path) -> Path:
     return target
 
 
+def lopsided_clip(robot: Robot, frames: int = 40):
+    """A clip that is nowhere symmetric: off-centre, turned, one leg and one arm moving."""
+    t = np.linspace(0.0, 1.0, frames)[:, None]
+    joints = np.tile(robot.default_joint_pos, (frames, 1))
+    col = {n: i for i, n in enumerate(robot.joint_names)}
+    joints[:, col["left_hip_roll_joint"]] += 0.15 * t[:, 0]
+    joints[:, col["left_knee_joint"]] += 0.3 * t[:, 0]
+    joints[:, col["waist_yaw_joint"]] += 0.2 * t[:, 0]
+    joints[:, col["right_shoulder_roll_joint"]] -= 0.5 * t[:, 0]
+    joints[:, col["right_elbow_joint"]] += 0.4 * t[:, 0]
+    yaw = 0.4 + 0.3 * t[:, 0]
+    quat = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=1)
+    root = np.concatenate([0.1 + 0.2 * t, 0.3 - 0.1 * t, np.full_like(t, 0.76)], axis=1)
+    return clip_from_joints(robot, name="lopsided", fps=50.0, root_pos=root, root_quat=quat,
+                            joint_pos=joints)
+
+
 @pytest.fixture(scope="session")
 def runs(tmp_path_factory, g1_23):
     """A 2-iteration teacher and student on standing clips, the student exported (the
@@ -110,4 +127,20 @@ def runs(tmp_path_factory, g1_23):
     torch.save(state, checkpoint)
     assert run_ams("export", root / "student_zero", "--out",
                    root / "student_zero.onnx").returncode == 0
+    return root
+
+
+@pytest.fixture(scope="session")
+def lookahead_runs(runs):
+    """A 2-iteration student of ``runs``' teacher that also observes the clip's next frames
+    and the base state (task.observations.student_future_steps, student_base_state),
+    exported."""
+    from ams.learn import session
+
+    root = runs / "lookahead"
+    settings = ["task.observations.student_future_steps=[2,5]",
+                "task.observations.student_base_state=true"]
+    session.new_student(runs / "teacher", root, settings=settings, num_envs=4,
+                        max_iterations=2, seed=1).train()
+    assert run_ams("export", root, "--out", runs / "lookahead.onnx").returncode == 0
     return root

@@ -190,3 +190,10 @@ def test_deploy_refuses_a_policy_for_another_joint_order(runs, tmp_path):
                      runs / "lib" / "standing.npz", "--auto-start")
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert result.returncode == 2 and len(lines) == 1 and "joint order" in lines[0]
+
+
+def test_deploy_refuses_a_policy_that_needs_a_state_estimator(lookahead_runs):
+    result = run_ams("deploy", lookahead_runs.parent / "lookahead.onnx", "--motion",
+                     lookahead_runs.parent / "lib" / "standing.npz", "--auto-start")
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 2 and len(lines) == 1 and "state estimator" in lines[0]

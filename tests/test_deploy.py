@@ -18,7 +18,7 @@ from ams.learn.rundir import RunDir
 from ams.motion.library import Library
 from ams.task.env import TrackingEnv
 
-from .conftest import run_ams, swapped_joint_policy
+from .conftest import lopsided_clip, run_ams, swapped_joint_policy
 
 pytestmark = pytest.mark.slow  # real PPO and DAgger runs and CLI subprocesses
 
@@ -37,21 +37,41 @@ def test_export_is_one_file_with_the_metadata_deployments_read(runs, g1_23):
     assert sum(t["size"] * t["history"] for t in layout) == 410  # 5 × 75 + 35
 
 
-def test_onnx_actions_and_observations_equal_the_training_code(runs, g1_23):
-    cfg = config_from_run(RunDir(runs / "student").read_config(), runs / "student")
-    clip = Library.open(runs / "lib").load("balance")
+def assert_play_observes_as_training(run, onnx_path, g1_23, clip=None, steps: int = 30
+                                     ) -> None:
+    """`ams play`'s observation and the ONNX actions equal the training code's, step by
+    step along a clip (default: the library's balance clip)."""
+    cfg = config_from_run(RunDir(run).read_config(), run)
+    clip = clip or Library.open(run.parent / "lib").load("balance")
     env = TrackingEnv(evaluation_task(cfg.task, False), g1_23, [clip], 1)
     ids = torch.arange(1)
     obs = env.reset_to(ids, ids, torch.zeros_like(ids))
-    policy = Policy(runs / "student", obs, env.num_actions)
-    exported = load_policy_file(runs / "student.onnx")
+    policy = Policy(run, obs, env.num_actions)
+    exported = load_policy_file(onnx_path)
     player = Player(exported, g1_23)
     mine = player.reset(clip)
-    for _ in range(30):
+    for _ in range(steps):
         np.testing.assert_allclose(mine, obs["student"].numpy(), atol=1e-4)
         np.testing.assert_allclose(exported(mine), policy(obs).numpy(), atol=1e-4)
         obs, _, _, _ = env.step(policy(obs))
         mine = player.step(mine)
+
+
+def test_onnx_actions_and_observations_equal_the_training_code(runs, g1_23):
+    assert_play_observes_as_training(runs / "student", runs / "student.onnx", g1_23)
+
+
+def test_a_student_with_lookahead_and_base_state_plays_as_it_trained(lookahead_runs, g1_23):
+    """On a clip that moves and turns; the look-ahead runs past its 40 frames' end
+    (clamped, as in training)."""
+    exported = load_policy_file(lookahead_runs.parent / "lookahead.onnx")
+    names = [t["name"] for t in exported.layout]
+    assert names[-5:] == ["ref_future_joint_pos", "ref_future_anchor_pos_ref",
+                          "ref_future_anchor_ori_6d", "ref_anchor_pos_b", "base_lin_vel"]
+    assert exported.layout[-3]["steps"] == [2, 5]
+    assert sum(t["size"] * t["history"] for t in exported.layout) == 410 + 2 * 32 + 6
+    assert_play_observes_as_training(lookahead_runs, lookahead_runs.parent / "lookahead.onnx",
+                                     g1_23, lopsided_clip(g1_23), steps=39)
 
 
 def test_play_reports_what_ams_eval_reports_without_importing_torch(runs):

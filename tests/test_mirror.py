@@ -10,29 +10,13 @@ import numpy as np
 import pytest
 import torch
 
-from ams.motion.clip import clip_from_joints
 from ams.robot import Robot
 from ams.robot.g1 import mirror_joint_sign, mirror_permutation
 from ams.task.config import task_preset
 from ams.task.env import TrackingEnv
 from ams.task.mirror import TaskMirror, augment, mirror_clip
 
-
-def lopsided_clip(robot: Robot, frames: int = 40):
-    """A clip that is nowhere symmetric: off-centre, turned, one leg and one arm moving."""
-    t = np.linspace(0.0, 1.0, frames)[:, None]
-    joints = np.tile(robot.default_joint_pos, (frames, 1))
-    col = {n: i for i, n in enumerate(robot.joint_names)}
-    joints[:, col["left_hip_roll_joint"]] += 0.15 * t[:, 0]
-    joints[:, col["left_knee_joint"]] += 0.3 * t[:, 0]
-    joints[:, col["waist_yaw_joint"]] += 0.2 * t[:, 0]
-    joints[:, col["right_shoulder_roll_joint"]] -= 0.5 * t[:, 0]
-    joints[:, col["right_elbow_joint"]] += 0.4 * t[:, 0]
-    yaw = 0.4 + 0.3 * t[:, 0]
-    quat = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=1)
-    root = np.concatenate([0.1 + 0.2 * t, 0.3 - 0.1 * t, np.full_like(t, 0.76)], axis=1)
-    return clip_from_joints(robot, name="lopsided", fps=50.0, root_pos=root, root_quat=quat,
-                            joint_pos=joints)
+from .conftest import lopsided_clip
 
 
 def test_the_mirror_map_reflects_forward_kinematics(g1_23: Robot) -> None:
@@ -66,16 +50,23 @@ def test_a_mirrored_clip_mirrors_back(g1_23: Robot) -> None:
     assert not np.allclose(mirrored.joint_pos, clip.joint_pos)
 
 
-def test_observations_of_the_mirrored_clip_are_the_mirrored_observations(g1_23: Robot) -> None:
+@pytest.mark.parametrize("student_extras", [((), False), ((2, 5), True)],
+                         ids=["student", "student-lookahead-base-state"])
+def test_observations_of_the_mirrored_clip_are_the_mirrored_observations(
+        g1_23: Robot, student_extras: tuple[tuple[int, ...], bool]) -> None:
     """Two robots, one on a clip and one on its mirror image, started on the same frame and
     driven by mirrored actions: each observation group of the second is the mirror of the
     first's (exactly at the start, within the physics' own asymmetry after steps)."""
     clip = lopsided_clip(g1_23)
     cfg = task_preset("ams")
     cfg.command = dataclasses.replace(cfg.command, init_joint_noise=0.0, init_root_noise=0.0)
+    future, base_state = student_extras
+    cfg.observations = dataclasses.replace(cfg.observations, student_future_steps=future,
+                                           student_base_state=base_state)
     env = TrackingEnv(cfg, g1_23, [clip, mirror_clip(clip, g1_23)], num_envs=2, seed=0)
+    assert env.student_obs_size == (410 + len(future) * (23 + 9) + 6 * base_state)
     mirror = TaskMirror(g1_23, env.bodies, len(cfg.command.future_steps),
-                        cfg.observations.history)
+                        cfg.observations.history, len(future), base_state)
     obs = env.reset_to(torch.arange(2), torch.tensor([0, 1]), torch.tensor([5, 5]))
     for group in ("teacher", "student"):
         assert obs[group].shape[1] == len(mirror.groups[group][0])

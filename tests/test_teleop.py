@@ -98,3 +98,11 @@ def test_a_file_that_is_not_a_video_is_refused_in_one_line(tmp_path):
     result = run_ams("teleop", "--policy", tmp_path / "none.onnx", "--video", bad)
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert result.returncode == 2 and len(lines) == 1 and "not a video" in lines[0]
+
+
+def test_teleop_refuses_a_policy_that_reads_the_next_frames(lookahead_runs, tmp_path):
+    result = run_ams("teleop", "--policy", lookahead_runs.parent / "lookahead.onnx",
+                     "--video", sample_video(), "--max-frames", "5", "--out",
+                     tmp_path / "t", "--json", "--no-side-by-side")
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 2 and len(lines) == 1 and "streamed reference" in lines[0]

@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 
 from ams.bridge import protocol
+from ams.deploy.layout import observes_base_state
 from ams.deploy.observation import Reference, StudentObservation, quat_matrices, yaw_of
 from ams.deploy.policy_file import PolicyFile, check_robot
 from ams.errors import AmsError
@@ -86,6 +87,11 @@ class Controller:
             raise AmsError(f"{policy.path}: a {policy.kind} policy needs privileged state; "
                            "deploy an exported student")
         check_robot(policy, robot.name, robot.joint_names, robot.body_names)
+        if observes_base_state(policy.layout):
+            raise AmsError(f"{policy.path}: the policy observes the base position and "
+                           "velocity, and the bridge has no state estimator (LowState_ "
+                           "carries joints and the IMU); distil a student without "
+                           "task.observations.student_base_state")
         if clip is not None and abs(clip.fps * policy.control_period_s - 1.0) > 1e-6:
             raise AmsError(f"{clip.name}: {clip.fps:g} fps, the policy runs at "
                            f"{1 / policy.control_period_s:g} Hz")
@@ -203,7 +209,8 @@ class Controller:
         if self.reference is None:  # the first policy tick: frame 0, facing the robot's way
             ref0 = quat_matrices(self.clip.body_quat_w[0, self.anchor])
             self.events.yaw = yaw_of(anchor_rot) - yaw_of(ref0)
-            self.reference = Reference(self.clip, self.anchor, self.events.yaw)
+            self.reference = Reference(self.clip, self.anchor, self.events.yaw,
+                                       obs.future_steps)
             obs.start(prop)
         else:
             obs.push(prop)

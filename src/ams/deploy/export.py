@@ -119,7 +119,9 @@ def export_policy(run: Path, out: Path, teacher: bool = False,
                           output_names=["actions", *REFERENCE_OUTPUTS],
                           opset_version=18, dynamo=False)
     proto = onnx.load_from_string(graph.getvalue())
-    layout = (student_layout(robot.num_dof, cfg.observations.history) if group == "student"
+    o = cfg.observations
+    layout = (student_layout(robot.num_dof, o.history, o.student_future_steps,
+                             o.student_base_state) if group == "student"
               else [{"name": "teacher", "size": int(example.shape[1]), "history": 1}])
     if layout_size(layout) != example.shape[1]:
         raise AmsError(f"{run}: observation of {example.shape[1]} values, the layout "

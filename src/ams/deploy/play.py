@@ -2,7 +2,8 @@
 
 The observation is rebuilt from the file's metadata and MuJoCo's state the way a robot
 would build it: joint encoders, the pelvis IMU (angular velocity, gravity direction), the
-last action, and the reference clip relative to the robot. PD targets go to MuJoCo's
+last action, and the reference clip relative to the robot (and, for a policy that observes
+the base state, MuJoCo's exact values in place of a state estimator's). PD targets go to MuJoCo's
 position actuators at the control period; the physics runs at the MJCF's timestep.
 """
 
@@ -12,7 +13,7 @@ import mujoco
 import numpy as np
 
 from ams.deploy.layout import layout_size
-from ams.deploy.observation import Reference, StudentObservation, quat_matrices
+from ams.deploy.observation import Estimate, Reference, StudentObservation, quat_matrices
 from ams.deploy.policy_file import PolicyFile, check_robot
 from ams.errors import AmsError
 from ams.evaluate.metrics import Rollout
@@ -66,7 +67,8 @@ class Player:
         d.qvel[self.vadr] = clip.joint_vel[0]
         derive_after_substeps(self.model, self.data)
         self.clip, self.frame = clip, 0
-        self.reference = Reference(clip, self.anchor)  # the robot starts on the clip: no turn
+        # The robot starts on the clip: no turn.
+        self.reference = Reference(clip, self.anchor, future_steps=self.observation.future_steps)
         self.action = np.zeros(len(self.policy.joint_names))
         self.observation.start(self._proprioception())
         obs = self._observation()
@@ -82,8 +84,19 @@ class Player:
                                                root.T @ d.cvel[1, :3], self.action)
 
     def _observation(self) -> np.ndarray:
-        return self.observation.vector(self.reference, self.frame,
-                                       self.data.xmat[self.anchor + 1].reshape(3, 3))
+        anchor_rot = self.data.xmat[self.anchor + 1].reshape(3, 3)
+        return self.observation.vector(self.reference, self.frame, anchor_rot,
+                                       self._estimate() if self.observation.base_state
+                                       else None)
+
+    def _estimate(self) -> Estimate:
+        """A perfect state estimator: MuJoCo's anchor position and pelvis velocity (the
+        velocity of the pelvis origin, as training observes it)."""
+        d = self.data
+        ang, lin = d.cvel[1, :3], d.cvel[1, 3:]
+        velocity = lin + np.cross(ang, d.xpos[1] - d.subtree_com[1])
+        return Estimate(anchor_pos=d.xpos[self.anchor + 1].copy(),
+                        base_lin_vel_b=d.xmat[1].reshape(3, 3).T @ velocity)
 
     def step(self, obs: np.ndarray) -> np.ndarray:
         """One control period: the policy's action → PD targets → physics → next obs."""

@@ -22,8 +22,9 @@ class RslEnv(VecEnv):
         self.cfg: dict[str, Any] = {}
         self._obs = env.reset()
         # rsl-rl's symmetry extension hands this env to ams.task.mirror.augment.
+        o = env.cfg.observations
         self.mirror = TaskMirror(env.robot, env.bodies, len(env.cfg.command.future_steps),
-                                 env.cfg.observations.history)
+                                 o.history, len(o.student_future_steps), o.student_base_state)
 
     @property
     def episode_length_buf(self) -> torch.Tensor:  # type: ignore[override]

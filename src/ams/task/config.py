@@ -66,6 +66,25 @@ class CommandConfig:
 class ObservationConfig:
     history: int = 5  # student: K steps of proprioception
     contact_threshold_n: float = 1.0
+    # The student's look-ahead, in policy steps: each such frame's reference joints, its
+    # anchor's position in the current reference anchor's frame and its orientation relative
+    # to the robot's anchor, all read from the clip as the teacher's future frames are
+    # (the teacher sees 0.5 s ahead). () = the current frame only; a streamed reference
+    # (teleoperation) has no future frames.
+    student_future_steps: tuple[int, ...] = ()
+    # The base state a G1 has only from a state estimator: the reference anchor's position
+    # in the robot's anchor frame and the pelvis's linear velocity in its own frame
+    # (BeyondMimic's default policy observes both, its variant without state estimation
+    # neither). Without them the student cannot see that it drifted.
+    student_base_state: bool = False
+
+    def __post_init__(self) -> None:
+        self.student_future_steps = tuple(int(s) for s in self.student_future_steps)
+        if any(s < 1 for s in self.student_future_steps):
+            from ams.errors import AmsError
+
+            raise AmsError("task.observations.student_future_steps must be positive steps, "
+                           f"got {list(self.student_future_steps)}")
 
 
 @dataclass

@@ -112,7 +112,9 @@ class TrackingEnv:
 
     @property
     def student_obs_size(self) -> int:
-        return obs.student_size(self.num_actions, self.cfg.observations.history)
+        o = self.cfg.observations
+        return obs.student_size(self.num_actions, o.history, len(o.student_future_steps),
+                                o.student_base_state)
 
     # The episode's per-env clip and frame, read by evaluation, learning and tests.
     @property

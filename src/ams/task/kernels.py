@@ -199,8 +199,16 @@ def observations(spec: StepSpec, ctx: StepContext, episode: EpisodeState,
         ctx, spec.default_joint_pos, spec.bank.joint_pos[i],
         spec.bank.body_pos_w[i, spec.anchor], spec.bank.body_rot_w[i, spec.anchor],
         randomization, spec.weight_n)
-    student = torch.cat([history.reshape(history.shape[0], -1), obs.reference_relative(ctx)],
-                        dim=-1)
+    parts = [history.reshape(history.shape[0], -1), obs.reference_relative(ctx)]
+    if len(spec.student_future_steps):
+        ahead = frame[:, None] + spec.student_future_steps
+        j = spec.bank.flat_index(motion[:, None].expand_as(ahead), ahead)
+        parts.append(obs.student_future(ctx, spec.bank.joint_pos[j],
+                                        spec.bank.body_pos_w[j, spec.anchor],
+                                        spec.bank.body_rot_w[j, spec.anchor]))
+    if spec.cfg.observations.student_base_state:
+        parts.append(obs.base_state(ctx))
+    student = torch.cat(parts, dim=-1)
     return Observed(observations={"teacher": teacher, "student": student}, history=history)
 
 

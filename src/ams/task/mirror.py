@@ -65,7 +65,8 @@ class Layout:
 class TaskMirror:
     """The mirror of the tracking task's observations (teacher, student) and actions."""
 
-    def __init__(self, robot: Robot, bodies: list[str], num_future: int, history: int):
+    def __init__(self, robot: Robot, bodies: list[str], num_future: int, history: int,
+                 student_future: int = 0, student_base_state: bool = False):
         joints = robot.joint_names
         self.joint_perm = mirror_permutation(joints)
         self.joint_sign = np.array([[mirror_joint_sign(j)] for j in joints])
@@ -95,6 +96,10 @@ class TaskMirror:
         joint_term(teacher)
         student = Layout().repeat(history, proprioception)
         joint_term(student).add(one, ROTATION_6D).add(one, VECTOR).add(one, AXIAL)
+        ahead = list(range(student_future))
+        student.repeat(student_future, joint_term).add(ahead, VECTOR).add(ahead, ROTATION_6D)
+        if student_base_state:  # reference anchor in the anchor frame, pelvis velocity
+            student.add(one, VECTOR).add(one, VECTOR)
         self.groups = {"teacher": teacher.build(), "student": student.build()}
         self.action = Layout().add(self.joint_perm, self.joint_sign).build()
 

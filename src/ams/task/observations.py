@@ -2,9 +2,11 @@
 
 The student sees only what a real G1 measures (joint encoders, IMU angular velocity and
 gravity direction, its own last action) plus the reference expressed relative to the
-robot; never world positions or the root's linear velocity, so it is invariant to where the
-robot stands on the floor. The teacher also sees the root velocity, all body poses,
-contact forces, the episode's randomisation and future reference frames.
+robot, optionally the clip's next frames; world positions and the root's linear velocity
+only where the config says a state estimator gives them (`student_base_state`), so by
+default it is invariant to where the robot stands on the floor. The teacher also sees the
+root velocity, all body poses, contact forces, the episode's randomisation and future
+reference frames.
 """
 
 from __future__ import annotations
@@ -40,8 +42,35 @@ def reference_relative(ctx: StepContext) -> torch.Tensor:
     ], dim=-1)
 
 
-def student_size(num_joints: int, history: int) -> int:
-    return history * (3 * num_joints + 6) + num_joints + 12
+def student_future(ctx: StepContext, future_joint_pos: torch.Tensor,
+                   future_anchor_pos: torch.Tensor, future_anchor_rot: torch.Tensor
+                   ) -> torch.Tensor:
+    """The clip's next frames as a robot can use them: (N, K·(J + 9)) — each frame's joints,
+    then each anchor position in the current reference anchor's frame (the clip's own
+    displacement, no world position of the robot), then each anchor orientation relative to
+    the robot's anchor (6D), as the current frame's term."""
+    n = future_joint_pos.shape[0]
+    ahead, _ = in_frame(future_anchor_pos, future_anchor_rot, ctx.ref_anchor_pos,
+                        ctx.ref_anchor_rot)
+    rel = transposed_compose(ctx.anchor_rot[:, None], future_anchor_rot)
+    return torch.cat([future_joint_pos.reshape(n, -1), ahead.reshape(n, -1),
+                      matrix_6d(rel).reshape(n, -1)], dim=-1)
+
+
+def base_state(ctx: StepContext) -> torch.Tensor:
+    """What a state estimator gives: the reference anchor in the robot's anchor frame and
+    the pelvis's linear velocity in its own frame, (N, 6)."""
+    ref_anchor_b, _ = in_frame(ctx.ref_anchor_pos[:, None], ctx.ref_anchor_rot[:, None],
+                               ctx.anchor_pos, ctx.anchor_rot)
+    return torch.cat([ref_anchor_b[:, 0], rotate_inverse(ctx.root_rot,
+                                                         ctx.state.body_lin_vel_w[:, 0])],
+                     dim=-1)
+
+
+def student_size(num_joints: int, history: int, num_future: int = 0,
+                 base_state: bool = False) -> int:
+    return (history * (3 * num_joints + 6) + num_joints + 12 + num_future * (num_joints + 9)
+            + (6 if base_state else 0))
 
 
 def teacher(ctx: StepContext, default_joint_pos: torch.Tensor, future_joint_pos: torch.Tensor,

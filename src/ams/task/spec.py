@@ -48,6 +48,7 @@ class StepSpec:
     groups: dict[str, torch.Tensor]  # group averaging weights (G, Bt)
     shares: dict[str, torch.Tensor]  # each tracking term's per-group share of its reward
     future_steps: torch.Tensor
+    student_future_steps: torch.Tensor  # (K,) long; K = 0: the current frame only
     delayed: bool  # an action queue longer than one step
     randomized: bool
 
@@ -112,4 +113,6 @@ def build_spec(cfg: TaskConfig, robot: Robot, bank: MotionBank, bodies: list[str
         max_episode_steps=int(round(cfg.command.max_episode_s / step_dt)), terms=terms,
         groups={k: m / m.sum(dim=1, keepdim=True) for k, m in masks.items()},
         shares=shares, future_steps=torch.tensor(cfg.command.future_steps),
+        student_future_steps=torch.tensor(cfg.observations.student_future_steps,
+                                          dtype=torch.long),
         delayed=delayed, randomized=randomized)

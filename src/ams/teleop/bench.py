@@ -12,7 +12,7 @@ from ams.robot import load_robot
 from ams.teleop.estimator import PoseEstimator, posed_frames
 from ams.teleop.frames import video_frames
 from ams.teleop.run import percentile_summary
-from ams.teleop.session import Teleop
+from ams.teleop.session import Teleop, check_streamable
 
 TARGET_FPS = 30.0
 TARGET_P99_MS = 100.0
@@ -38,6 +38,7 @@ def bench_teleop(policy_path: Path, video: Path | None = None, frames: int = 300
             alone.append((time.perf_counter() - begin) * 1e3)
         estimator_s = time.perf_counter() - start
     policy = load_policy_file(policy_path)
+    check_streamable(policy)
     with PoseEstimator(video=True) as estimator:
         estimator.estimate(warm_up, 0)
         estimator.followed = None

@@ -15,7 +15,7 @@ from ams.errors import AmsError
 from ams.robot import load_robot
 from ams.teleop.estimator import PoseEstimator, posed_frames
 from ams.teleop.frames import camera_frames, open_video, video_frames
-from ams.teleop.session import Teleop, TeleopConfig
+from ams.teleop.session import Teleop, TeleopConfig, check_streamable
 
 
 def percentile_summary(values: list[float]) -> dict[str, float]:
@@ -35,6 +35,7 @@ def run_teleop(policy_path: Path, video: Path | None = None, camera: int | None 
     if video is not None:
         open_video(video)[0].close()  # a bad file is refused before anything loads
     policy = load_policy_file(policy_path)
+    check_streamable(policy)
     robot = load_robot(policy.robot)
     frames = (video_frames(video, width, height, max_frames) if video is not None
               else camera_frames(camera or 0, width or 640, height or 480, max_frames))

@@ -18,9 +18,11 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from ams.deploy.layout import future_steps, observes_base_state
 from ams.deploy.observation import quat_matrices, reference_terms, rotation_z, yaw_of
 from ams.deploy.play import Player
 from ams.deploy.policy_file import PolicyFile
+from ams.errors import AmsError
 from ams.motion.clip import Clip, clip_from_joints
 from ams.retarget.stream import StreamRetargeter
 from ams.robot import Robot
@@ -74,12 +76,24 @@ def _turn_towards(quat: np.ndarray, target: np.ndarray, max_angle: float) -> np.
     return np.r_[xyzw[3], xyzw[:3]]
 
 
+def check_streamable(policy: PolicyFile) -> None:
+    """Refuse, in one line, a policy that reads what a streamed reference cannot give: the
+    clip's next frames, or a base state relative to the reference (no estimator, and the
+    retargeted person has no place on the robot's floor)."""
+    if future_steps(policy.layout) or observes_base_state(policy.layout):
+        raise AmsError(f"{policy.path}: the policy observes the reference's next frames or "
+                       "the base state; a streamed reference has neither (distil a student "
+                       "without task.observations.student_future_steps and "
+                       "student_base_state)")
+
+
 class Teleop:
     def __init__(self, policy: PolicyFile, robot: Robot, estimator: PoseEstimator,
                  cfg: TeleopConfig | None = None):
         self.cfg = cfg or TeleopConfig()
         self.policy, self.robot, self.estimator = policy, robot, estimator
         self.player = Player(policy, robot)  # the MuJoCo robot, gains, decimation, checks
+        check_streamable(policy)
         self.dt = policy.control_period_s
         self.filter = OneEuroFilter(self.cfg.min_cutoff_hz, self.cfg.beta)
         self.retargeter = StreamRetargeter(robot, fps=self.cfg.retarget_fps)
