@@ -111,30 +111,50 @@ def runs(tmp_path_factory, g1_23):
     session.new_teacher("ams", root / "lib", root / "teacher", compile=False, **small).train()
     session.new_student(root / "teacher", root / "student", **small).train()
     assert run_ams("export", root / "student", "--out", root / "student.onnx").returncode == 0
-    # The same student with its last layer zeroed: residual actions of exactly 0, so PD
-    # replays the reference (a 2-iteration policy is no tracker; this one stands for 1 s).
+    zeroed_export(root / "student", root / "student_zero.onnx")
+    return root
+
+
+def zeroed_export(run: Path, out: Path) -> None:
+    """A copy of the student ``run`` with its last layer zeroed, exported to ``out``:
+    residual actions of exactly 0, so PD replays the reference (a 2-iteration policy is no
+    tracker; this one stands for 1 s)."""
     import shutil
 
     import torch
 
-    shutil.copytree(root / "student", root / "student_zero")
-    checkpoint = root / "student_zero" / "checkpoints" / "latest.pt"
+    copy = run.with_name(run.name + "_zero")
+    shutil.copytree(run, copy)
+    checkpoint = copy / "checkpoints" / "latest.pt"
     state = torch.load(checkpoint, weights_only=False)
     last = max(k for k in state["algorithm"]["student_state_dict"] if k.startswith("mlp."))
     layer = last.rsplit(".", 1)[0]
     for name in ("weight", "bias"):
         state["algorithm"]["student_state_dict"][f"{layer}.{name}"].zero_()
     torch.save(state, checkpoint)
-    assert run_ams("export", root / "student_zero", "--out",
-                   root / "student_zero.onnx").returncode == 0
+    assert run_ams("export", copy, "--out", out).returncode == 0
+
+
+@pytest.fixture(scope="session")
+def stream_runs(runs):
+    """A 2-iteration student of ``runs``' teacher for a streamed reference (no look-ahead:
+    task.observations.student_future_steps=[]), exported with its last layer zeroed as
+    ``stream_zero.onnx`` (teleoperation's policy)."""
+    from ams.learn import session
+
+    root = runs / "stream"
+    session.new_student(runs / "teacher", root,
+                        settings=["task.observations.student_future_steps=[]"], num_envs=4,
+                        max_iterations=2, seed=1).train()
+    zeroed_export(root, runs / "stream_zero.onnx")
     return root
 
 
 @pytest.fixture(scope="session")
 def lookahead_runs(runs):
-    """A 2-iteration student of ``runs``' teacher that also observes the clip's next frames
-    and the base state (task.observations.student_future_steps, student_base_state),
-    exported."""
+    """A 2-iteration student of ``runs``' teacher that observes the clip's next frames at
+    other steps than the default and the base state (task.observations.student_future_steps,
+    student_base_state), exported."""
     from ams.learn import session
 
     root = runs / "lookahead"

@@ -34,7 +34,8 @@ def test_export_is_one_file_with_the_metadata_deployments_read(runs, g1_23):
                 "observation_history_lengths", "anchor_body_name", "body_names"):
         assert meta[key]
     layout = json.loads(meta["ams_observation_layout"])
-    assert sum(t["size"] * t["history"] for t in layout) == 410  # 5 × 75 + 35
+    # 5 × 75 + 35, and the look-ahead's 6 × (23 + 9)
+    assert sum(t["size"] * t["history"] for t in layout) == 410 + 6 * 32
 
 
 def assert_play_observes_as_training(run, onnx_path, g1_23, clip=None, steps: int = 30
@@ -123,7 +124,8 @@ def test_an_embedded_reference_answers_each_time_step(runs, g1_23, tmp_path):
     with_ref = onnxruntime.InferenceSession(str(tmp_path / "ref.onnx"))
     plain = onnxruntime.InferenceSession(str(runs / "student.onnx"))
     assert [i.name for i in with_ref.get_inputs()] == ["obs", "time_step"]
-    obs = np.random.default_rng(0).normal(size=(1, 410)).astype(np.float32)
+    size = load_policy_file(runs / "student.onnx").session.get_inputs()[0].shape[1]
+    obs = np.random.default_rng(0).normal(size=(1, size)).astype(np.float32)
     bodies = [clip.body_names.index(b) for b in tracked_bodies(g1_23)]
     for step in (0, 7, clip.frames + 20):
         out = dict(zip([o.name for o in with_ref.get_outputs()], with_ref.run(

@@ -41,9 +41,10 @@ def test_the_astronaut_is_found_in_metres_with_her_legs_out_of_the_frame():
 
 
 @pytest.mark.slow
-def test_teleop_on_a_street_recording(runs, tmp_path):
+def test_teleop_on_a_street_recording(stream_runs, tmp_path):
+    runs = stream_runs.parent
     out = tmp_path / "teleop"
-    result = run_ams("teleop", "--policy", runs / "student_zero.onnx", "--video",
+    result = run_ams("teleop", "--policy", runs / "stream_zero.onnx", "--video",
                      sample_video(), "--max-frames", "260", "--width", "640", "--height",
                      "480", "--out", out, "--json", "--no-side-by-side")
     assert result.returncode == 0, result.stderr[-2000:]
@@ -75,10 +76,11 @@ def test_teleop_on_a_street_recording(runs, tmp_path):
 
 
 @pytest.mark.slow
-def test_the_side_by_side_video_shows_the_frame_beside_the_robot(runs, tmp_path):
+def test_the_side_by_side_video_shows_the_frame_beside_the_robot(stream_runs, tmp_path):
+    runs = stream_runs.parent
     import av
 
-    result = run_ams("teleop", "--policy", runs / "student_zero.onnx", "--video",
+    result = run_ams("teleop", "--policy", runs / "stream_zero.onnx", "--video",
                      sample_video(), "--max-frames", "20", "--out", tmp_path)
     assert result.returncode == 0, result.stderr[-2000:]
     with av.open(str(tmp_path / "side_by_side.mp4")) as video:
@@ -100,8 +102,9 @@ def test_a_file_that_is_not_a_video_is_refused_in_one_line(tmp_path):
     assert result.returncode == 2 and len(lines) == 1 and "not a video" in lines[0]
 
 
-def test_teleop_refuses_a_policy_that_reads_the_next_frames(lookahead_runs, tmp_path):
-    result = run_ams("teleop", "--policy", lookahead_runs.parent / "lookahead.onnx",
+def test_teleop_refuses_a_policy_that_reads_the_next_frames(runs, tmp_path):
+    """The default student looks ahead in its clip."""
+    result = run_ams("teleop", "--policy", runs / "student.onnx",
                      "--video", sample_video(), "--max-frames", "5", "--out",
                      tmp_path / "t", "--json", "--no-side-by-side")
     lines = [line for line in result.stderr.splitlines() if line.strip()]

@@ -224,7 +224,8 @@ def config_from_run(meta: dict, where: object, key: str = "train") -> TrainConfi
     """The TrainConfig saved in a run's config.json; a section of the wrong shape is one
     clear error."""
     try:
-        cfg = from_dict(TrainConfig, _migrated(meta[key]))
+        student = meta.get("kind") == "student" and key == "train"
+        cfg = from_dict(TrainConfig, _migrated(meta[key], student))
     except (KeyError, TypeError, AttributeError, ValueError) as exc:
         raise AmsError(f"{where}/config.json: the {key!r} section is not a training config "
                        f"of this version ({type(exc).__name__}: {exc})") from None
@@ -233,13 +234,21 @@ def config_from_run(meta: dict, where: object, key: str = "train") -> TrainConfi
     return cfg
 
 
-def _migrated(section: object) -> object:
+def _migrated(section: object, student: bool = False) -> object:
     """A config.json section of an earlier version in today's shape: ``compile`` and
-    ``threads`` sat inside ``task`` before they moved to ``runtime``."""
-    if not isinstance(section, dict) or "runtime" in section:
+    ``threads`` sat inside ``task`` before they moved to ``runtime``; a student distilled
+    before the student's look-ahead existed observed none (its network's input says so)."""
+    if not isinstance(section, dict):
         return section
     task = section.get("task")
     if not isinstance(task, dict):
+        return section
+    observations = task.get("observations")
+    if student and isinstance(observations, dict) and \
+            "student_future_steps" not in observations:
+        task = {**task, "observations": {**observations, "student_future_steps": []}}
+        section = {**section, "task": task}
+    if "runtime" in section:
         return section
     knobs = {k: task[k] for k in ("compile", "threads") if k in task}
     return {**section, "runtime": knobs,

@@ -17,6 +17,8 @@ BALANCE_SCOPES = ("none", "synthetic", "all")
 ACTION_OFFSETS = ("default", "reference", "feedforward")
 # The paper's failure rule: a rollout fails once the mean body position error exceeds this.
 FAILURE_DEVIATION_M = 0.5
+# Reference frames ahead, in policy steps (to 0.5 s), that the teacher and student observe.
+LOOK_AHEAD_STEPS = (1, 2, 4, 8, 16, 25)
 
 
 def check_choice(label: str, value: str, choices: tuple[str, ...]) -> None:
@@ -41,7 +43,7 @@ class CommandConfig:
     # Teacher look-ahead in policy steps: to 0.5 s, so a one-leg hold's weight shift is seen
     # coming (paired 60-minute runs, README "Milestone 2": (1, 2, 4, 8) tracked 1,599 of
     # 3,755 frames and 1 of 9 clips, this 1,818 and 2 of 9).
-    future_steps: tuple[int, ...] = (1, 2, 4, 8, 16, 25)
+    future_steps: tuple[int, ...] = LOOK_AHEAD_STEPS
     init_joint_noise: float = 0.05  # rad, added to the reference joints at reset
     init_root_noise: float = 0.02  # m, xy
     max_episode_s: float = 10.0
@@ -70,8 +72,10 @@ class ObservationConfig:
     # anchor's position in the current reference anchor's frame and its orientation relative
     # to the robot's anchor, all read from the clip as the teacher's future frames are
     # (the teacher sees 0.5 s ahead). () = the current frame only; a streamed reference
-    # (teleoperation) has no future frames.
-    student_future_steps: tuple[int, ...] = ()
+    # (teleoperation) has no future frames: distil its student with (). The teacher's steps
+    # by default (paired 20-minute students of M60bf2, README "Milestone 3": 66.7 % against
+    # 33.3 % without, the MoCap clips 2 of 3 against 0).
+    student_future_steps: tuple[int, ...] = LOOK_AHEAD_STEPS
     # The base state a G1 has only from a state estimator: the reference anchor's position
     # in the robot's anchor frame and the pelvis's linear velocity in its own frame
     # (BeyondMimic's default policy observes both, its variant without state estimation
