@@ -333,3 +333,18 @@ def test_each_step_hands_out_its_own_info(g1_23, stand):
     for name, value in kept.items():
         assert torch.equal(first.terms[name], value)
     env.close()
+
+
+def test_a_student_saved_before_the_look_ahead_reads_as_without_it() -> None:
+    """A student's config.json without ``student_future_steps`` was distilled with none (its
+    network's input size); a teacher's without it gives its students today's default."""
+    from ams.learn.config import TrainConfig, config_from_run, to_dict
+    from ams.task.config import LOOK_AHEAD_STEPS
+
+    section = to_dict(TrainConfig())
+    del section["task"]["observations"]["student_future_steps"]
+    student = config_from_run({"kind": "student", "train": section, "teacher_train": section},
+                              "old")
+    assert student.task.observations.student_future_steps == ()
+    teacher = config_from_run({"kind": "teacher", "train": section}, "old")
+    assert teacher.task.observations.student_future_steps == LOOK_AHEAD_STEPS
