@@ -50,8 +50,8 @@ def student_future(ctx: StepContext, future_joint_pos: torch.Tensor,
     displacement, no world position of the robot), then each anchor orientation relative to
     the robot's anchor (6D), as the current frame's term."""
     n = future_joint_pos.shape[0]
-    ahead, _ = in_frame(future_anchor_pos, future_anchor_rot, ctx.ref_anchor_pos,
-                        ctx.ref_anchor_rot)
+    ahead = rotate_inverse(ctx.ref_anchor_rot[:, None],
+                           future_anchor_pos - ctx.ref_anchor_pos[:, None])
     rel = transposed_compose(ctx.anchor_rot[:, None], future_anchor_rot)
     return torch.cat([future_joint_pos.reshape(n, -1), ahead.reshape(n, -1),
                       matrix_6d(rel).reshape(n, -1)], dim=-1)
@@ -60,11 +60,8 @@ def student_future(ctx: StepContext, future_joint_pos: torch.Tensor,
 def base_state(ctx: StepContext) -> torch.Tensor:
     """What a state estimator gives: the reference anchor in the robot's anchor frame and
     the pelvis's linear velocity in its own frame, (N, 6)."""
-    ref_anchor_b, _ = in_frame(ctx.ref_anchor_pos[:, None], ctx.ref_anchor_rot[:, None],
-                               ctx.anchor_pos, ctx.anchor_rot)
-    return torch.cat([ref_anchor_b[:, 0], rotate_inverse(ctx.root_rot,
-                                                         ctx.state.body_lin_vel_w[:, 0])],
-                     dim=-1)
+    return torch.cat([rotate_inverse(ctx.anchor_rot, ctx.ref_anchor_pos - ctx.anchor_pos),
+                      rotate_inverse(ctx.root_rot, ctx.state.body_lin_vel_w[:, 0])], dim=-1)
 
 
 def student_size(num_joints: int, history: int, num_future: int = 0,
