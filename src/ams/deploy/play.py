@@ -93,10 +93,14 @@ class Player:
         """A perfect state estimator: MuJoCo's anchor position and pelvis velocity (the
         velocity of the pelvis origin, as training observes it)."""
         d = self.data
-        ang, lin = d.cvel[1, :3], d.cvel[1, 3:]
-        velocity = lin + np.cross(ang, d.xpos[1] - d.subtree_com[1])
         return Estimate(anchor_pos=d.xpos[self.anchor + 1].copy(),
-                        base_lin_vel_b=d.xmat[1].reshape(3, 3).T @ velocity)
+                        base_lin_vel_b=d.xmat[1].reshape(3, 3).T @ self._origin_velocity([0])[0])
+
+    def _origin_velocity(self, bodies: list[int]) -> np.ndarray:
+        """(B, 3) world velocity of each body's origin (cvel is about the tree's CoM)."""
+        d = self.data
+        ang = d.cvel[1:][bodies, :3]
+        return d.cvel[1:][bodies, 3:] + np.cross(ang, d.xpos[1:][bodies] - d.subtree_com[1])
 
     def step(self, obs: np.ndarray) -> np.ndarray:
         """One control period: the policy's action → PD targets → physics → next obs."""
@@ -114,10 +118,8 @@ class Player:
         pos = d.xpos[1:][self.tracked].copy()
         ref = c.body_pos_w[f, self.tracked]
         force = np.linalg.norm(d.cfrc_ext[1:][self.feet, 3:], axis=-1)
-        ang = d.cvel[1:][self.feet, :3]
-        lin = d.cvel[1:][self.feet, 3:] + np.cross(ang, d.xpos[1:][self.feet]
-                                                   - d.subtree_com[1])
-        return pos, ref, force > CONTACT_THRESHOLD_N, c.contacts[f], lin
+        return (pos, ref, force > CONTACT_THRESHOLD_N, c.contacts[f],
+                self._origin_velocity(self.feet))
 
 
 def play_clip(player: Player, clip: Clip, split: str = "train") -> Rollout:
