@@ -192,8 +192,34 @@ def test_deploy_refuses_a_policy_for_another_joint_order(runs, tmp_path):
     assert result.returncode == 2 and len(lines) == 1 and "joint order" in lines[0]
 
 
-def test_deploy_refuses_a_policy_that_needs_a_state_estimator(lookahead_runs):
-    result = run_ams("deploy", lookahead_runs.parent / "lookahead.onnx", "--motion",
-                     lookahead_runs.parent / "lib" / "standing.npz", "--auto-start")
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert result.returncode == 2 and len(lines) == 1 and "state estimator" in lines[0]
+@pytest.mark.slow
+def test_a_base_state_policy_runs_on_the_filter_exactly_as_play_does(lookahead_runs, g1_23):
+    """A student that observes the base state, controller and robot sim in lockstep with
+    every physics step's state measured: the same bodies as ``ams play --estimator
+    kinematic`` but for float32 rounding, and the filter's anchor near MuJoCo's."""
+    from ams.bridge.robot_sim import RobotSim, RobotSimConfig
+    from ams.deploy.play import Player
+    from ams.robot.model import derive_after_substeps
+
+    policy = load_policy_file(lookahead_runs.parent / "lookahead.onnx")
+    clip = Library.open(lookahead_runs.parent / "lib").load("standing")
+    player = Player(policy, g1_23, estimator="kinematic")
+    obs = player.reset(clip)
+    sim = RobotSim(g1_23, RobotSimConfig(band_s=0))
+    sim.data.qpos[:], sim.data.qvel[:] = player.data.qpos, player.data.qvel
+    derive_after_substeps(sim.model, sim.data)
+    ctl = Controller(policy, g1_23, clip, DeployConfig())
+    ctl.enter(Phase.POLICY, 0.0)
+    state = ctl.measure(sim.fill_state(), 0.0)
+    dt = sim.model.opt.timestep
+    anchor = g1_23.body_index(policy.anchor_body) + 1
+    for k in range(clip.frames - 1):
+        sim.apply(ctl.tick(k * player.decimation * dt, state))
+        for j in range(player.decimation):
+            sim.step()
+            state = ctl.measure(sim.fill_state(), (k * player.decimation + j + 1) * dt)
+        obs = player.step(obs)
+        np.testing.assert_allclose(sim.data.xpos, player.data.xpos, atol=2e-3)
+        estimate = ctl.estimator.estimate()
+        assert np.linalg.norm(estimate.anchor_pos - sim.data.xpos[anchor]) < 0.03
+    assert ctl.phase == Phase.DAMPING and ctl.events.fault is None

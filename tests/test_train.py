@@ -153,6 +153,31 @@ def test_distill_settings_set_the_optimiser_steps_per_rollout(teacher_run, tmp_p
     assert not (tmp_path / "s0").exists()
 
 
+def test_a_noisy_student_sees_measurement_noise_only_on_what_a_robot_measures(teacher_run,
+                                                                              tmp_path):
+    """``task.observations.student_noise``: the student's observation moves within the
+    scaled widths on the measured entries only; the teacher's labels and what the clip
+    alone gives are untouched."""
+    from ams.deploy.layout import noise_widths, student_layout
+
+    settings = ["task.observations.student_base_state=true"]
+    clean = session.new_student(teacher_run, tmp_path / "clean", settings=settings, **_small())
+    noisy = session.new_student(teacher_run, tmp_path / "noisy", **_small(), settings=[
+        *settings, "task.observations.student_noise=2.0"])
+    o = noisy.cfg.task.observations
+    widths = 2.0 * torch.tensor(noise_widths(student_layout(
+        noisy.env.num_actions, o.history, o.student_future_steps, o.student_base_state)))
+    a, b = clean.venv.get_observations(), noisy.venv.get_observations()
+    assert torch.equal(a["teacher"], b["teacher"])
+    moved = (b["student"] - a["student"]).abs()
+    assert moved.shape[1] == len(widths)
+    assert torch.all(moved <= widths + 1e-5)
+    assert torch.all(moved[:, widths == 0] < 1e-6)
+    assert 0.4 < float((moved[:, widths > 0] / widths[widths > 0]).mean()) < 0.6  # |U(-1, 1)|
+    for student in (clean, noisy):
+        student.env.close()
+
+
 def test_cli_errors_are_one_line(library, tmp_path):
     result = run_ams("train", "--motions", library, "--out", tmp_path / "r", "--preset", "best")
     assert result.returncode == 2 and "unknown preset 'best'" in result.stderr

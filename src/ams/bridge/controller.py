@@ -2,6 +2,8 @@
 
 State machine: zero torque → damping → move to the start pose (interpolated) → hold →
 policy at the control rate → damping when stopped, at the clip's end or on any fault.
+A policy that observes the base state gets it from a kinematic-inertial filter
+(ams.deploy.estimator) run on every valid state from the policy's first tick on.
 Safety, checked on every tick while the motors hold a pose or run the policy: a stale
 state (watchdog), the pelvis tilted past a limit, a joint beyond its range, a torque beyond
 the motor's limit; each drops to damping and stays there. Targets are clipped to the joint
@@ -18,8 +20,15 @@ import mujoco
 import numpy as np
 
 from ams.bridge import protocol
+from ams.deploy.estimator import BaseEstimator
 from ams.deploy.layout import observes_base_state
-from ams.deploy.observation import Reference, StudentObservation, quat_matrices, yaw_of
+from ams.deploy.observation import (
+    Reference,
+    StudentObservation,
+    quat_matrices,
+    rotation_z,
+    yaw_of,
+)
 from ams.deploy.policy_file import PolicyFile, check_robot
 from ams.errors import AmsError
 from ams.motion.clip import Clip
@@ -64,6 +73,7 @@ class Measured:
     torque: np.ndarray
     pelvis_rot: np.ndarray
     gyro: np.ndarray
+    accel: np.ndarray  # the IMU's specific force, pelvis frame
 
 
 @dataclass
@@ -87,11 +97,6 @@ class Controller:
             raise AmsError(f"{policy.path}: a {policy.kind} policy needs privileged state; "
                            "deploy an exported student")
         check_robot(policy, robot.name, robot.joint_names, robot.body_names)
-        if observes_base_state(policy.layout):
-            raise AmsError(f"{policy.path}: the policy observes the base position and "
-                           "velocity, and the bridge has no state estimator (LowState_ "
-                           "carries joints and the IMU); distil a student without "
-                           "task.observations.student_base_state")
         if clip is not None and abs(clip.fps * policy.control_period_s - 1.0) > 1e-6:
             raise AmsError(f"{clip.name}: {clip.fps:g} fps, the policy runs at "
                            f"{1 / policy.control_period_s:g} Hz")
@@ -113,6 +118,9 @@ class Controller:
         self.action = np.zeros(len(policy.joint_names))
         self.reference: Reference | None = None
         self.mode_machine = 0  # the robot's, from its states
+        self.estimator = BaseEstimator(robot, policy.anchor_body) \
+            if observes_base_state(policy.layout) else None
+        self.estimated: Measured | None = None  # the state the filter took last
 
     # -- transitions ----------------------------------------------------------------------
     def enter(self, phase: Phase, now: float, why: str = "") -> None:
@@ -212,11 +220,16 @@ class Controller:
             self.reference = Reference(self.clip, self.anchor, self.events.yaw,
                                        obs.future_steps)
             obs.start(prop)
+            if self.estimator is not None:  # the robot stands where the turned clip starts
+                start = rotation_z(self.events.yaw) @ self.clip.root_pos[0]
+                self.estimator.reset(state.pelvis_rot, state.joint_pos, start[:2])
+                self.estimated = state
         else:
             obs.push(prop)
         self.events.policy_ticks.append((state.time, self.frame))
         nxt = min(self.frame + 1, self.clip.frames - 1)
-        action, target = p.act(obs.vector(self.reference, self.frame, anchor_rot),
+        estimate = self.estimator.estimate() if self.estimator is not None else None
+        action, target = p.act(obs.vector(self.reference, self.frame, anchor_rot, estimate),
                                self.clip.joint_pos[nxt], self.frame)
         target = np.clip(target, self.low, self.high)
         self.frame, self.action = nxt, action
@@ -256,11 +269,25 @@ class Controller:
         self.mode_machine = int(rec["mode_machine"])
         motors = rec["motor_state"][self.slots]
         imu = rec["imu_state"]
-        return Measured(time=now, joint_pos=motors["q"].astype(float),
-                        joint_vel=motors["dq"].astype(float),
-                        torque=motors["tau_est"].astype(float),
-                        pelvis_rot=quat_matrices(imu["quaternion"].astype(float)),
-                        gyro=imu["gyroscope"].astype(float))
+        state = Measured(time=now, joint_pos=motors["q"].astype(float),
+                         joint_vel=motors["dq"].astype(float),
+                         torque=motors["tau_est"].astype(float),
+                         pelvis_rot=quat_matrices(imu["quaternion"].astype(float)),
+                         gyro=imu["gyroscope"].astype(float),
+                         accel=imu["accelerometer"].astype(float))
+        self._filter(state)
+        return state
+
+    def _filter(self, state: Measured) -> None:
+        """Every valid state into the base-state filter while the policy runs (it starts
+        on the policy's first tick)."""
+        last = self.estimated
+        if self.estimator is None or last is None or self.phase != Phase.POLICY \
+                or state.time <= last.time:
+            return
+        self.estimator.update(state.time - last.time, state.pelvis_rot, state.gyro,
+                              state.accel, state.joint_pos, state.joint_vel, state.torque)
+        self.estimated = state
 
 
 def _matrix_quat(rot: np.ndarray) -> np.ndarray:

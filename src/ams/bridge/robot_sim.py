@@ -20,6 +20,7 @@ import numpy as np
 
 from ams.atomic import atomic_write
 from ams.bridge import protocol
+from ams.deploy.estimator import simulated_imu
 from ams.robot import Robot
 from ams.robot.model import derive_after_substeps
 
@@ -122,12 +123,8 @@ class RobotSim:
         """The LowState_ record of the current physics state, CRC sealed."""
         m, d, s = self.model, self.data, self.state
         imu = s["imu_state"]
-        quat = d.qpos[3:7]
+        quat, imu["gyroscope"], imu["accelerometer"] = simulated_imu(m, d)
         imu["quaternion"] = quat  # w, x, y, z as the G1's IMU reports it
-        imu["gyroscope"] = d.qvel[3:6]  # the free joint's angular velocity: pelvis frame
-        acc = np.zeros(6)
-        mujoco.mj_objectAcceleration(m, d, mujoco.mjtObj.mjOBJ_BODY, 1, acc, 1)
-        imu["accelerometer"] = acc[3:]  # specific force in the pelvis frame (gravity in)
         from scipy.spatial.transform import Rotation
 
         imu["rpy"] = Rotation.from_quat(np.r_[quat[1:], quat[0]]).as_euler("xyz")

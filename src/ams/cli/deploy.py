@@ -41,13 +41,16 @@ def play(
     out: Annotated[Path | None, typer.Option("--out", help="Folder for play_metrics.json "
                                                            "and play_per_clip.csv.")] = None,
     split: Annotated[str | None, typer.Option(help="Only this split of a library.")] = None,
+    estimator: Annotated[str, typer.Option(
+        help="A base-state policy's estimator: perfect (MuJoCo's values) or kinematic (the "
+             "IMU-and-legs filter a robot runs).")] = "perfect",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Sim2sim in MuJoCo from the ONNX file alone (onnxruntime, no torch): each clip from
     frame 0 with the paper's metrics, as ams eval reports them."""
     from ams.deploy.run import play_policy
 
-    result = play_policy(policy, motion, out, split)
+    result = play_policy(policy, motion, out, split, estimator)
     if as_json:
         print(json.dumps(result))
         return

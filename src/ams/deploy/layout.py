@@ -18,6 +18,22 @@ FUTURE = ("ref_future_joint_pos", "ref_future_anchor_pos_ref", "ref_future_ancho
 BASE_STATE = ("ref_anchor_pos_b", "base_lin_vel")
 
 
+# Half-widths of the uniform noise a student may be distilled under
+# (task.observations.student_noise scales them): BeyondMimic's policy-observation noise for
+# what a robot measures (encoders, IMU, a state estimator's base state, the reference
+# relative to the robot's own orientation); terms read from the clip alone get none.
+MEASUREMENT_NOISE = {"joint_pos_rel": 0.01, "joint_vel": 0.5, "base_ang_vel": 0.2,
+                     "projected_gravity": 0.05, "ref_anchor_ori_6d": 0.05,
+                     "ref_future_anchor_ori_6d": 0.05, "ref_anchor_pos_b": 0.25,
+                     "base_lin_vel": 0.5}
+
+
+def noise_widths(layout: list[dict]) -> list[float]:
+    """One noise half-width per entry of the observation vector (MEASUREMENT_NOISE)."""
+    return [MEASUREMENT_NOISE.get(t["name"], 0.0)
+            for t in layout for _ in range(t["size"] * t["history"])]
+
+
 def term_sizes(num_joints: int) -> dict[str, int]:
     j = num_joints
     return {"joint_pos_rel": j, "joint_vel": j, "base_ang_vel": 3, "projected_gravity": 3,

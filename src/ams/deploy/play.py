@@ -3,8 +3,9 @@
 The observation is rebuilt from the file's metadata and MuJoCo's state the way a robot
 would build it: joint encoders, the pelvis IMU (angular velocity, gravity direction), the
 last action, and the reference clip relative to the robot (and, for a policy that observes
-the base state, MuJoCo's exact values in place of a state estimator's). PD targets go to MuJoCo's
-position actuators at the control period; the physics runs at the MJCF's timestep.
+the base state, MuJoCo's exact values or, with ``estimator="kinematic"``, the
+kinematic-inertial filter a real robot runs on its IMU and encoders). PD targets go to
+MuJoCo's position actuators at the control period; the physics runs at the MJCF's timestep.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from ams.deploy.estimator import BaseEstimator, simulated_imu
 from ams.deploy.layout import layout_size
 from ams.deploy.observation import Estimate, Reference, StudentObservation, quat_matrices
 from ams.deploy.policy_file import PolicyFile, check_robot
@@ -24,12 +26,15 @@ from ams.task.config import ObservationConfig
 
 # Measured foot contact, for the contact-mismatch metric: the task's own threshold.
 CONTACT_THRESHOLD_N = ObservationConfig().contact_threshold_n
+ESTIMATORS = ("perfect", "kinematic")  # a base-state policy's: MuJoCo's values, or the filter's
 
 
 class Player:
     """One robot in MuJoCo driven by an exported student policy along one clip."""
 
-    def __init__(self, policy: PolicyFile, robot: Robot):
+    def __init__(self, policy: PolicyFile, robot: Robot, estimator: str = "perfect"):
+        if estimator not in ESTIMATORS:
+            raise AmsError(f"estimator {estimator!r}: choose one of {', '.join(ESTIMATORS)}")
         if policy.kind != "student":
             raise AmsError(f"{policy.path}: a {policy.kind} policy needs privileged state; "
                            "ams play runs exported students")
@@ -54,6 +59,8 @@ class Player:
         self.feet = [robot.body_index(b) for b in robot.foot_bodies]
         self.obs_size = layout_size(policy.layout)
         self.observation = StudentObservation(policy)
+        self.filter = BaseEstimator(robot, policy.anchor_body) if \
+            estimator == "kinematic" and self.observation.base_state else None
 
     def reset(self, clip: Clip) -> np.ndarray:
         m, d = self.model, self.data
@@ -70,6 +77,9 @@ class Player:
         # The robot starts on the clip: no turn.
         self.reference = Reference(clip, self.anchor, future_steps=self.observation.future_steps)
         self.action = np.zeros(len(self.policy.joint_names))
+        if self.filter is not None:
+            self.filter.reset(quat_matrices(d.qpos[3:7]), d.qpos[self.qadr], d.qpos[:2],
+                              d.qvel[:3])
         self.observation.start(self._proprioception())
         obs = self._observation()
         if obs.shape[1] != self.obs_size:
@@ -90,8 +100,10 @@ class Player:
                                        else None)
 
     def _estimate(self) -> Estimate:
-        """A perfect state estimator: MuJoCo's anchor position and pelvis velocity (the
-        velocity of the pelvis origin, as training observes it)."""
+        """The filter's estimate, or a perfect one: MuJoCo's anchor position and pelvis
+        velocity (the velocity of the pelvis origin, as training observes it)."""
+        if self.filter is not None:
+            return self.filter.estimate()
         d = self.data
         return Estimate(anchor_pos=d.xpos[self.anchor + 1].copy(),
                         base_lin_vel_b=d.xmat[1].reshape(3, 3).T @ self._origin_velocity([0])[0])
@@ -106,7 +118,15 @@ class Player:
         """One control period: the policy's action → PD targets → physics → next obs."""
         nxt = min(self.frame + 1, self.clip.frames - 1)
         action, self.data.ctrl[:] = self.policy.act(obs, self.clip.joint_pos[nxt])
-        mujoco.mj_step(self.model, self.data, self.decimation)
+        if self.filter is None:
+            mujoco.mj_step(self.model, self.data, self.decimation)
+        else:  # the filter reads the IMU and encoders at every physics step, as on a robot
+            m, d = self.model, self.data
+            for _ in range(self.decimation):
+                mujoco.mj_step(m, d)
+                quat, gyro, accel = simulated_imu(m, d)
+                self.filter.update(m.opt.timestep, quat_matrices(quat), gyro, accel,
+                                   d.qpos[self.qadr], d.qvel[self.vadr], d.actuator_force)
         derive_after_substeps(self.model, self.data)
         self.frame, self.action = nxt, action
         self.observation.push(self._proprioception())

@@ -20,9 +20,16 @@ class RslEnv(VecEnv):
         self.max_episode_length = env.spec.max_episode_steps
         self.device = "cpu"
         self.cfg: dict[str, Any] = {}
-        self._obs = env.reset()
-        # rsl-rl's symmetry extension hands this env to ams.task.mirror.augment.
         o = env.cfg.observations
+        self.student_noise = None
+        if o.student_noise > 0:
+            from ams.deploy.layout import noise_widths, student_layout
+
+            layout = student_layout(env.num_actions, o.history, o.student_future_steps,
+                                    o.student_base_state)
+            self.student_noise = o.student_noise * torch.tensor(noise_widths(layout))
+        self._obs = self._noisy(env.reset())
+        # rsl-rl's symmetry extension hands this env to ams.task.mirror.augment.
         self.mirror = TaskMirror(env.robot, env.bodies, len(env.cfg.command.future_steps),
                                  o.history, len(o.student_future_steps), o.student_base_state)
 
@@ -34,6 +41,15 @@ class RslEnv(VecEnv):
     def episode_length_buf(self, value: torch.Tensor) -> None:
         self.env.episode_step[:] = value
 
+    def _noisy(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The student's observation with its measurement noise (task.observations
+        .student_noise), drawn from the env's generator so that a resumed run continues
+        exactly; the other groups as they are."""
+        if self.student_noise is None or "student" not in obs:
+            return obs
+        u = torch.rand(obs["student"].shape, generator=self.env.generator)
+        return {**obs, "student": obs["student"] + (2 * u - 1) * self.student_noise}
+
     def _pack(self, obs: dict[str, torch.Tensor]) -> TensorDict:
         return TensorDict(obs, batch_size=[self.num_envs])
 
@@ -42,6 +58,7 @@ class RslEnv(VecEnv):
 
     def step(self, actions: torch.Tensor):
         obs, rewards, dones, info = self.env.step(actions)
+        obs = self._noisy(obs)
         self._obs = obs
         extras = {"time_outs": info.time_outs.float(), "log": {}}
         return self._pack(obs), rewards, dones.long(), extras

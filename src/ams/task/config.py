@@ -81,6 +81,10 @@ class ObservationConfig:
     # (BeyondMimic's default policy observes both, its variant without state estimation
     # neither). Without them the student cannot see that it drifted.
     student_base_state: bool = False
+    # Distillation only: the student acts on its observation plus uniform noise of this
+    # many times BeyondMimic's widths (deploy/layout.py MEASUREMENT_NOISE); its teacher
+    # labels from clean privileged observations, and evaluation sees no noise. 0: none.
+    student_noise: float = 0.0
 
     def __post_init__(self) -> None:
         self.student_future_steps = tuple(int(s) for s in self.student_future_steps)
