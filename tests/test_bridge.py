@@ -40,7 +40,7 @@ def test_the_23_dof_robot_uses_the_real_g1_motor_slots(g1_23):
 def _measured(robot, t, **change):
     values = {"time": t, "joint_pos": robot.default_joint_pos.copy(),
               "joint_vel": np.zeros(robot.num_dof), "torque": np.zeros(robot.num_dof),
-              "pelvis_rot": np.eye(3), "gyro": np.zeros(3)}
+              "pelvis_rot": np.eye(3), "gyro": np.zeros(3), "accel": np.array([0, 0, 9.81])}
     values.update(change)
     return Measured(**values)
 

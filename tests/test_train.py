@@ -178,6 +178,32 @@ def test_a_noisy_student_sees_measurement_noise_only_on_what_a_robot_measures(te
         student.env.close()
 
 
+def test_a_noisy_teacher_sees_noise_on_its_measured_entries_only(library, tmp_path):
+    """``task.observations.teacher_noise``: proprioception, the reference anchor relative to
+    the robot and the root velocity move; the clip's own terms and the simulator's
+    privileged ones (body poses, contact forces, randomisation) do not."""
+    from ams.task.observations import teacher_noise_widths
+    from ams.task.randomization import NUM_OBSERVED
+
+    clean = session.new_teacher("ams", library, tmp_path / "clean", **_teacher())
+    noisy = session.new_teacher("ams", library, tmp_path / "noisy", **_teacher(
+        settings=["task.observations.teacher_noise=1.0"]))
+    env = noisy.env
+    widths = teacher_noise_widths(env.num_actions, len(env.bodies),
+                                  len(env.cfg.command.future_steps),
+                                  NUM_OBSERVED + env.num_actions)
+    a, b = clean.venv.get_observations(), noisy.venv.get_observations()
+    moved = (b["teacher"] - a["teacher"]).abs()
+    assert moved.shape[1] == len(widths) == env.teacher_obs_size
+    assert torch.all(moved <= widths + 1e-5) and torch.all(moved[:, widths == 0] < 1e-6)
+    assert 0.4 < float((moved[:, widths > 0] / widths[widths > 0]).mean()) < 0.6
+    j = env.num_actions
+    assert widths[:j].eq(0.01).all() and widths[2 * j + 6:3 * j + 6].eq(0).all()  # actions
+    assert torch.equal(a["student"], b["student"])
+    for trainer in (clean, noisy):
+        trainer.env.close()
+
+
 def test_cli_errors_are_one_line(library, tmp_path):
     result = run_ams("train", "--motions", library, "--out", tmp_path / "r", "--preset", "best")
     assert result.returncode == 2 and "unknown preset 'best'" in result.stderr

@@ -21,13 +21,20 @@ class RslEnv(VecEnv):
         self.device = "cpu"
         self.cfg: dict[str, Any] = {}
         o = env.cfg.observations
-        self.student_noise = None
+        self.noise: dict[str, torch.Tensor] = {}  # half-widths per observation group
         if o.student_noise > 0:
             from ams.deploy.layout import noise_widths, student_layout
 
             layout = student_layout(env.num_actions, o.history, o.student_future_steps,
                                     o.student_base_state)
-            self.student_noise = o.student_noise * torch.tensor(noise_widths(layout))
+            self.noise["student"] = o.student_noise * torch.tensor(noise_widths(layout))
+        if o.teacher_noise > 0:
+            from ams.task.observations import teacher_noise_widths
+            from ams.task.randomization import NUM_OBSERVED
+
+            self.noise["teacher"] = o.teacher_noise * teacher_noise_widths(
+                env.num_actions, len(env.bodies), len(env.cfg.command.future_steps),
+                NUM_OBSERVED + env.num_actions)
         self._obs = self._noisy(env.reset())
         # rsl-rl's symmetry extension hands this env to ams.task.mirror.augment.
         self.mirror = TaskMirror(env.robot, env.bodies, len(env.cfg.command.future_steps),
@@ -42,13 +49,14 @@ class RslEnv(VecEnv):
         self.env.episode_step[:] = value
 
     def _noisy(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """The student's observation with its measurement noise (task.observations
-        .student_noise), drawn from the env's generator so that a resumed run continues
-        exactly; the other groups as they are."""
-        if self.student_noise is None or "student" not in obs:
-            return obs
-        u = torch.rand(obs["student"].shape, generator=self.env.generator)
-        return {**obs, "student": obs["student"] + (2 * u - 1) * self.student_noise}
+        """The observations with their measurement noise (task.observations.student_noise,
+        teacher_noise), drawn from the env's generator so that a resumed run continues
+        exactly; evaluation builds its own env and sees none."""
+        noisy = dict(obs)
+        for group, widths in self.noise.items():
+            u = torch.rand(obs[group].shape, generator=self.env.generator)
+            noisy[group] = obs[group] + (2 * u - 1) * widths
+        return noisy
 
     def _pack(self, obs: dict[str, torch.Tensor]) -> TensorDict:
         return TensorDict(obs, batch_size=[self.num_envs])

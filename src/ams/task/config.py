@@ -85,6 +85,9 @@ class ObservationConfig:
     # many times BeyondMimic's widths (deploy/layout.py MEASUREMENT_NOISE); its teacher
     # labels from clean privileged observations, and evaluation sees no noise. 0: none.
     student_noise: float = 0.0
+    # The same for the teacher's observation during PPO (its actor and critic read one
+    # vector; task/observations.py teacher_noise_widths); evaluation sees no noise. 0: none.
+    teacher_noise: float = 0.0
 
     def __post_init__(self) -> None:
         self.student_future_steps = tuple(int(s) for s in self.student_future_steps)

@@ -100,3 +100,26 @@ def teacher(ctx: StepContext, default_joint_pos: torch.Tensor, future_joint_pos:
 def teacher_size(num_joints: int, num_bodies: int, num_future: int, num_random: int) -> int:
     return ((3 * num_joints + 6) + 2 * num_joints + 9 + num_future * (num_joints + 9) + 3
             + 2 * 9 * num_bodies + 2 + num_random)
+
+
+def teacher_noise_widths(num_joints: int, num_bodies: int, num_future: int,
+                         num_random: int) -> torch.Tensor:
+    """One uniform-noise half-width per entry of ``teacher``'s vector: the widths of what a
+    robot measures (deploy/layout.py MEASUREMENT_NOISE) on its proprioception, the
+    reference anchor's pose relative to the robot (now and ahead) and the root velocity;
+    none on what comes from the clip alone or only from the simulator (body poses,
+    contact forces, the randomisation)."""
+    from ams.deploy.layout import MEASUREMENT_NOISE as w
+
+    def block(width: float, size: int) -> list[float]:
+        return [width] * size
+
+    j, k = num_joints, num_future
+    widths = (block(w["joint_pos_rel"], j) + block(w["joint_vel"], j)
+              + block(w["base_ang_vel"], 3) + block(w["projected_gravity"], 3) + block(0.0, j)
+              + block(0.0, 2 * j) + block(w["ref_anchor_pos_b"], 3)
+              + block(w["ref_anchor_ori_6d"], 6) + block(0.0, k * j)
+              + block(w["ref_anchor_pos_b"], 3 * k) + block(w["ref_future_anchor_ori_6d"], 6 * k)
+              + block(w["base_lin_vel"], 3)
+              + block(0.0, 2 * 9 * num_bodies + 2 + num_random))
+    return torch.tensor(widths)
