@@ -13,8 +13,10 @@ from ams.learn.adaptive_sampling import (
 )
 from ams.learn.reward_shaping import ErrorTable, RewardShapingConfig, update_sigma
 
+# The paper's rule as written: both departures off.
 CFG = AdaptiveSamplingConfig(gamma_fail=2.0, beta_min=1.2, beta_max=2.0, alpha_min=0.5,
-                             alpha_max=0.9, w_mean=0.5, w_max=0.5, min_prob_factor=0.1)
+                             alpha_max=0.9, w_mean=0.5, w_max=0.5, min_prob_factor=0.1,
+                             rank_within_source=False, refail_share=None)
 
 
 def _update(p, failed, e_mean, e_max, seen=None, cfg=CFG):

@@ -348,3 +348,22 @@ def test_a_student_saved_before_the_look_ahead_reads_as_without_it() -> None:
     assert student.task.observations.student_future_steps == ()
     teacher = config_from_run({"kind": "teacher", "train": section}, "old")
     assert teacher.task.observations.student_future_steps == LOOK_AHEAD_STEPS
+
+
+def test_a_run_saved_before_the_adaptive_sampling_departures_resumes_without_them() -> None:
+    """A config.json from before ``rank_within_source`` / ``refail_share`` ran the paper's
+    rule: it reads back as that, where a new run takes today's defaults."""
+    from ams.learn.adaptive_sampling import AdaptiveSamplingConfig
+    from ams.learn.config import TrainConfig, config_from_run, to_dict
+
+    section = to_dict(TrainConfig())
+    for key in ("rank_within_source", "refail_share"):
+        del section["adaptive_sampling"][key]
+    old = config_from_run({"kind": "teacher", "train": section}, "old").adaptive_sampling
+    assert old is not None and (old.rank_within_source, old.refail_share) == (False, None)
+    today = AdaptiveSamplingConfig()
+    assert (today.rank_within_source, today.refail_share) == (True, 1.0)
+    kept = to_dict(TrainConfig())  # a config that names them keeps what it says
+    kept["adaptive_sampling"]["refail_share"] = None
+    assert config_from_run({"kind": "teacher", "train": kept}, "new") \
+        .adaptive_sampling.refail_share is None

@@ -14,7 +14,9 @@ with r_poor = (e − τ_poor)/(e_max − τ_poor) and r_good = (τ_good − e)/(
 e_max, e_min the extremes among the successful motions of this evaluation. Then normalise,
 clamp to p_min = λ/N and renormalise. Motions not seen since the last update keep p_i.
 
-Two departures, each a setting (README "Milestone 2": why a synthetic clip is lost late):
+Two departures, each a setting and on by default (README "Milestone 2": why a synthetic
+clip is lost late; paired 60-minute runs on two seeds, M60as/M60bf2 and M60as1/M60bf2s1,
+mean frame-0 success over iterations 1,000-2,500 44.4 % against 35.8 %):
 ``rank_within_source`` takes the percentiles among the successful motions of the same data
 source, since a MoCap clip tracked end to end has 2-5× a synthetic clip's error and was
 otherwise always "poor" (it grew like a failure while every tracked synthetic clip decayed
@@ -58,8 +60,8 @@ class AdaptiveSamplingConfig:
     # 1,500-2,400, and 55.6 % at the 60 minutes' best).
     min_prob_factor: float = 0.5
     fail_rate: float = 0.5  # a motion failed when more than this share of its episodes did
-    rank_within_source: bool = False  # percentiles per data source (module docstring)
-    refail_share: float | None = None  # a relapsed motion restarts from ≥ this × 1/N
+    rank_within_source: bool = True  # percentiles per data source (module docstring)
+    refail_share: float | None = 1.0  # a relapsed motion restarts from ≥ this × 1/N
     source: str = "evaluation"  # or "episodes"; see the module's docstring
 
     def __post_init__(self) -> None:

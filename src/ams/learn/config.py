@@ -234,12 +234,20 @@ def config_from_run(meta: dict, where: object, key: str = "train") -> TrainConfi
     return cfg
 
 
+# Adaptive sampling's departures, as a run saved before each existed ran without it.
+_ADAPTIVE_BEFORE = {"rank_within_source": False, "refail_share": None}
+
+
 def _migrated(section: object, student: bool = False) -> object:
     """A config.json section of an earlier version in today's shape: ``compile`` and
     ``threads`` sat inside ``task`` before they moved to ``runtime``; a student distilled
-    before the student's look-ahead existed observed none (its network's input says so)."""
+    before the student's look-ahead existed observed none (its network's input says so);
+    a run saved before an adaptive-sampling departure existed resumes without it."""
     if not isinstance(section, dict):
         return section
+    sampling = section.get("adaptive_sampling")
+    if isinstance(sampling, dict) and any(k not in sampling for k in _ADAPTIVE_BEFORE):
+        section = {**section, "adaptive_sampling": {**_ADAPTIVE_BEFORE, **sampling}}
     task = section.get("task")
     if not isinstance(task, dict):
         return section
