@@ -121,23 +121,31 @@ def test_the_policy_tracks_in_the_robot_sim_as_in_play(runs, g1_23, tmp_path):
     assert summary["command_hz"] > 40 and summary["state_hz"] > 100
 
 
-@pytest.mark.slow
-def test_the_protocol_path_steps_the_robot_exactly_as_play(runs, g1_23):
-    """Controller and robot sim in lockstep (no DDS, no clock): the same bodies as ams play
-    but for the messages' float32 rounding."""
+def _lockstep(policy_path, lib, robot, estimator="perfect"):
+    """ams play's player on the library's standing clip, and a robot sim and controller
+    started from the player's first state, in the policy phase; the player's first
+    observation."""
     from ams.bridge.robot_sim import RobotSim, RobotSimConfig
     from ams.deploy.play import Player
     from ams.robot.model import derive_after_substeps
 
-    policy = load_policy_file(runs / "student.onnx")
-    clip = Library.open(runs / "lib").load("standing")
-    player = Player(policy, g1_23)
+    policy = load_policy_file(policy_path)
+    clip = Library.open(lib).load("standing")
+    player = Player(policy, robot, estimator=estimator)
     obs = player.reset(clip)
-    sim = RobotSim(g1_23, RobotSimConfig(band_s=0))
+    sim = RobotSim(robot, RobotSimConfig(band_s=0))
     sim.data.qpos[:], sim.data.qvel[:] = player.data.qpos, player.data.qvel
     derive_after_substeps(sim.model, sim.data)
-    ctl = Controller(policy, g1_23, clip, DeployConfig())
+    ctl = Controller(policy, robot, clip, DeployConfig())
     ctl.enter(Phase.POLICY, 0.0)
+    return player, obs, sim, ctl, clip
+
+
+@pytest.mark.slow
+def test_the_protocol_path_steps_the_robot_exactly_as_play(runs, g1_23):
+    """Controller and robot sim in lockstep (no DDS, no clock): the same bodies as ams play
+    but for the messages' float32 rounding."""
+    player, obs, sim, ctl, clip = _lockstep(runs / "student.onnx", runs / "lib", g1_23)
     for k in range(clip.frames - 1):
         sim.apply(ctl.tick(0.02 * k, ctl.measure(sim.fill_state(), 0.02 * k)))
         for _ in range(player.decimation):
@@ -197,19 +205,9 @@ def test_a_base_state_policy_runs_on_the_filter_exactly_as_play_does(lookahead_r
     """A student that observes the base state, controller and robot sim in lockstep with
     every physics step's state measured: the same bodies as ``ams play --estimator
     kinematic`` but for float32 rounding, and the filter's anchor near MuJoCo's."""
-    from ams.bridge.robot_sim import RobotSim, RobotSimConfig
-    from ams.deploy.play import Player
-    from ams.robot.model import derive_after_substeps
-
-    policy = load_policy_file(lookahead_runs.parent / "lookahead.onnx")
-    clip = Library.open(lookahead_runs.parent / "lib").load("standing")
-    player = Player(policy, g1_23, estimator="kinematic")
-    obs = player.reset(clip)
-    sim = RobotSim(g1_23, RobotSimConfig(band_s=0))
-    sim.data.qpos[:], sim.data.qvel[:] = player.data.qpos, player.data.qvel
-    derive_after_substeps(sim.model, sim.data)
-    ctl = Controller(policy, g1_23, clip, DeployConfig())
-    ctl.enter(Phase.POLICY, 0.0)
+    player, obs, sim, ctl, clip = _lockstep(lookahead_runs.parent / "lookahead.onnx",
+                                            lookahead_runs.parent / "lib", g1_23, "kinematic")
+    policy = player.policy
     state = ctl.measure(sim.fill_state(), 0.0)
     dt = sim.model.opt.timestep
     anchor = g1_23.body_index(policy.anchor_body) + 1
