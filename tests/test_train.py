@@ -204,6 +204,38 @@ def test_a_noisy_teacher_sees_noise_on_its_measured_entries_only(library, tmp_pa
         trainer.env.close()
 
 
+def test_an_estimate_error_wanders_on_the_base_state_only_and_restarts_at_zero():
+    """``student_estimate_error``: the base-state entries (the layout's last six) carry an
+    Ornstein-Uhlenbeck error with the table's deviation and time constant, zero for an
+    episode that just started."""
+    from ams.deploy.layout import ESTIMATE_ERROR, estimate_error_columns, student_layout
+    from ams.learn.vecenv import EstimateDrift
+
+    layout = student_layout(23, 5, (1, 2), base_state=True)
+    columns, sigma, tau = estimate_error_columns(layout)
+    size = sum(t["size"] * t["history"] for t in layout)
+    assert columns == list(range(size - 6, size))
+    assert sigma == [ESTIMATE_ERROR["ref_anchor_pos_b"][0]] * 3 + \
+        [ESTIMATE_ERROR["base_lin_vel"][0]] * 3
+    drift = EstimateDrift(columns, torch.tensor(sigma), torch.tensor(tau), 0.02, 2000)
+    generator = torch.Generator().manual_seed(0)
+    never = torch.zeros(2000, dtype=torch.bool)
+    steps = []
+    for _ in range(500):  # 10 s: many time constants
+        drift.advance(generator, never)
+        steps.append(drift.error.clone())
+    torch.testing.assert_close(drift.error.std(0), torch.tensor(sigma), rtol=0.1, atol=0.0)
+    lag = 25  # 0.5 s: the position error barely moves, the velocity error has forgotten
+    corr = (steps[-1] * steps[-1 - lag]).mean(0) / (steps[-1].std(0) * steps[-1 - lag].std(0))
+    assert corr[:3].min() > 0.7 and corr[3:].abs().max() < 0.3
+    obs = torch.zeros(2000, size)
+    moved = drift.apply(obs)
+    assert torch.all(moved[:, :size - 6] == 0) and torch.all(moved[:, size - 6:] != 0)
+    restarted = torch.arange(2000) < 10
+    drift.advance(generator, restarted)
+    assert torch.all(drift.error[:10] == 0) and torch.all(drift.error[10:] != 0)
+
+
 def test_cli_errors_are_one_line(library, tmp_path):
     result = run_ams("train", "--motions", library, "--out", tmp_path / "r", "--preset", "best")
     assert result.returncode == 2 and "unknown preset 'best'" in result.stderr

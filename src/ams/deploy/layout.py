@@ -28,6 +28,31 @@ MEASUREMENT_NOISE = {"joint_pos_rel": 0.01, "joint_vel": 0.5, "base_ang_vel": 0.
                      "base_lin_vel": 0.5}
 
 
+# A state estimator's error is not white: it wanders. Per base-state term, the stationary
+# standard deviation and the time constant (s) of an Ornstein-Uhlenbeck error a student may
+# be distilled under (task.observations.student_estimate_error scales the deviations), sized
+# from our filter (deploy/estimator.py) beside MuJoCo's truth on ams play rollouts: its
+# anchor off by 4 mm (synthetic) to 4-10 cm (MoCap, 3-6 s), its velocity by 0.003-0.08 m/s.
+ESTIMATE_ERROR = {"ref_anchor_pos_b": (0.03, 2.0), "base_lin_vel": (0.05, 0.2)}
+
+
+def estimate_error_columns(layout: list[dict]) -> tuple[list[int], list[float], list[float]]:
+    """The observation entries of the base-state terms, with each entry's ESTIMATE_ERROR
+    deviation and time constant."""
+    columns: list[int] = []
+    sigma: list[float] = []
+    tau: list[float] = []
+    start = 0
+    for term in layout:
+        size = term["size"] * term["history"]
+        if term["name"] in ESTIMATE_ERROR:
+            columns += range(start, start + size)
+            sigma += [ESTIMATE_ERROR[term["name"]][0]] * size
+            tau += [ESTIMATE_ERROR[term["name"]][1]] * size
+        start += size
+    return columns, sigma, tau
+
+
 def noise_widths(layout: list[dict]) -> list[float]:
     """One noise half-width per entry of the observation vector (MEASUREMENT_NOISE)."""
     return [MEASUREMENT_NOISE.get(t["name"], 0.0)

@@ -150,6 +150,7 @@ class Trainer:
             AVERAGE_KEY: self.average.state_dict() if self.average else None,
             # The robots mid-episode and the observations the next rollout starts from.
             "env": self.env.state_dict(), "observations": dict(self.venv._obs),
+            "observation_noise": self.venv.noise_state(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -181,6 +182,7 @@ class Trainer:
         if "env" in state and self.ranks.is_main:
             self.env.load_state_dict(state["env"])
             self.venv._obs = {k: v.clone() for k, v in state["observations"].items()}
+            self.venv.load_noise_state(state.get("observation_noise"))
 
     def eval_policy(self) -> Callable[[dict[str, torch.Tensor]], torch.Tensor]:
         """The deployable policy (the averaged one where the run keeps an average),

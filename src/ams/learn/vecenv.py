@@ -12,6 +12,29 @@ from ams.task.env import TrackingEnv
 from ams.task.mirror import TaskMirror
 
 
+class EstimateDrift:
+    """A state estimator's wandering error on the student's base-state entries: per env and
+    entry an Ornstein-Uhlenbeck process of deviation ``sigma`` and time constant ``tau``,
+    zero when an episode starts (the estimator starts on the truth)."""
+
+    def __init__(self, columns: list[int], sigma: torch.Tensor, tau: torch.Tensor,
+                 dt: float, num_envs: int):
+        self.columns = torch.tensor(columns, dtype=torch.long)
+        self.decay = torch.exp(-dt / tau)
+        self.kick = sigma * torch.sqrt(1 - self.decay ** 2)
+        self.error = torch.zeros(num_envs, len(columns))
+
+    def advance(self, generator: torch.Generator, restarted: torch.Tensor) -> None:
+        step = torch.randn(self.error.shape, generator=generator)
+        self.error = torch.where(restarted[:, None], torch.zeros_like(self.error),
+                                 self.error * self.decay + self.kick * step)
+
+    def apply(self, student: torch.Tensor) -> torch.Tensor:
+        out = student.clone()
+        out[:, self.columns] += self.error
+        return out
+
+
 class RslEnv(VecEnv):
     def __init__(self, env: TrackingEnv):
         self.env = env
@@ -35,6 +58,14 @@ class RslEnv(VecEnv):
             self.noise["teacher"] = o.teacher_noise * teacher_noise_widths(
                 env.num_actions, len(env.bodies), len(env.cfg.command.future_steps),
                 NUM_OBSERVED + env.num_actions)
+        self.drift: EstimateDrift | None = None
+        if o.student_estimate_error > 0 and o.student_base_state:
+            from ams.deploy.layout import estimate_error_columns, student_layout
+
+            columns, sigma, tau = estimate_error_columns(student_layout(
+                env.num_actions, o.history, o.student_future_steps, o.student_base_state))
+            self.drift = EstimateDrift(columns, o.student_estimate_error * torch.tensor(sigma),
+                                       torch.tensor(tau), env.step_dt, env.num_envs)
         self._obs = self._noisy(env.reset())
         # rsl-rl's symmetry extension hands this env to ams.task.mirror.augment.
         self.mirror = TaskMirror(env.robot, env.bodies, len(env.cfg.command.future_steps),
@@ -56,7 +87,17 @@ class RslEnv(VecEnv):
         for group, widths in self.noise.items():
             u = torch.rand(obs[group].shape, generator=self.env.generator)
             noisy[group] = obs[group] + (2 * u - 1) * widths
+        if self.drift is not None:
+            noisy["student"] = self.drift.apply(noisy["student"])
         return noisy
+
+    def noise_state(self) -> dict:
+        """What a resumed run needs to continue the observations' noise exactly."""
+        return {"drift": self.drift.error.clone()} if self.drift is not None else {}
+
+    def load_noise_state(self, state: dict | None) -> None:
+        if self.drift is not None and state and "drift" in state:
+            self.drift.error = state["drift"].clone()
 
     def _pack(self, obs: dict[str, torch.Tensor]) -> TensorDict:
         return TensorDict(obs, batch_size=[self.num_envs])
@@ -66,6 +107,8 @@ class RslEnv(VecEnv):
 
     def step(self, actions: torch.Tensor):
         obs, rewards, dones, info = self.env.step(actions)
+        if self.drift is not None:
+            self.drift.advance(self.env.generator, dones.bool())
         obs = self._noisy(obs)
         self._obs = obs
         extras = {"time_outs": info.time_outs.float(), "log": {}}

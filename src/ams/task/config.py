@@ -88,6 +88,10 @@ class ObservationConfig:
     # The same for the teacher's observation during PPO (its actor and critic read one
     # vector; task/observations.py teacher_noise_widths); evaluation sees no noise. 0: none.
     teacher_noise: float = 0.0
+    # Distillation only, for a base-state student: the base-state terms carry a wandering
+    # error (an Ornstein-Uhlenbeck process per env, zero at each episode's start) of this
+    # many times a state estimator's (deploy/layout.py ESTIMATE_ERROR). 0: none.
+    student_estimate_error: float = 0.0
 
     def __post_init__(self) -> None:
         self.student_future_steps = tuple(int(s) for s in self.student_future_steps)
