@@ -103,7 +103,11 @@ def _finish(robot: subprocess.Popen, deploy: subprocess.Popen, tmp_path) -> dict
 def test_the_policy_tracks_in_the_robot_sim_as_in_play(runs, g1_23, tmp_path):
     from ams.bridge.score import score_run
 
-    robot = _robot_sim(tmp_path)
+    # The band lets go a quarter of a second after the policy starts (auto start: the
+    # policy at 3 s after the first stiff command, the band's default release): released at
+    # that very instant, the robot sagged into the first frames or not by the two processes'
+    # timing, and the outcome with it; released before, it falls in the hold.
+    robot = _robot_sim(tmp_path, "--band", "3.25")
     summary = _finish(robot, _deploy(runs, tmp_path, policy="student_zero.onnx"), tmp_path)
     clip = Library.open(runs / "lib").load("standing")
     assert summary["phase"] == "done" and summary["fault"] is None
