@@ -183,15 +183,12 @@ def test_a_noisy_teacher_sees_noise_on_its_measured_entries_only(library, tmp_pa
     the robot and the root velocity move; the clip's own terms and the simulator's
     privileged ones (body poses, contact forces, randomisation) do not."""
     from ams.task.observations import teacher_noise_widths
-    from ams.task.randomization import NUM_OBSERVED
 
     clean = session.new_teacher("ams", library, tmp_path / "clean", **_teacher())
     noisy = session.new_teacher("ams", library, tmp_path / "noisy", **_teacher(
         settings=["task.observations.teacher_noise=1.0"]))
     env = noisy.env
-    widths = teacher_noise_widths(env.num_actions, len(env.bodies),
-                                  len(env.cfg.command.future_steps),
-                                  NUM_OBSERVED + env.num_actions)
+    widths = teacher_noise_widths(*env.teacher_dims)
     a, b = clean.venv.get_observations(), noisy.venv.get_observations()
     moved = (b["teacher"] - a["teacher"]).abs()
     assert moved.shape[1] == len(widths) == env.teacher_obs_size

@@ -120,7 +120,7 @@ class Controller:
         self.mode_machine = 0  # the robot's, from its states
         self.estimator = BaseEstimator(robot, policy.anchor_body) \
             if observes_base_state(policy.layout) else None
-        self.estimated: Measured | None = None  # the state the filter took last
+        self.filtered_at: float | None = None  # time of the last state the filter took
 
     # -- transitions ----------------------------------------------------------------------
     def enter(self, phase: Phase, now: float, why: str = "") -> None:
@@ -223,7 +223,7 @@ class Controller:
             if self.estimator is not None:  # the robot stands where the turned clip starts
                 start = rotation_z(self.events.yaw) @ self.clip.root_pos[0]
                 self.estimator.reset(state.pelvis_rot, state.joint_pos, start[:2])
-                self.estimated = state
+                self.filtered_at = state.time
         else:
             obs.push(prop)
         self.events.policy_ticks.append((state.time, self.frame))
@@ -281,13 +281,13 @@ class Controller:
     def _filter(self, state: Measured) -> None:
         """Every valid state into the base-state filter while the policy runs (it starts
         on the policy's first tick)."""
-        last = self.estimated
+        last = self.filtered_at
         if self.estimator is None or last is None or self.phase != Phase.POLICY \
-                or state.time <= last.time:
+                or state.time <= last:
             return
-        self.estimator.update(state.time - last.time, state.pelvis_rot, state.gyro,
-                              state.accel, state.joint_pos, state.joint_vel, state.torque)
-        self.estimated = state
+        self.estimator.update(state.time - last, state.pelvis_rot, state.gyro, state.accel,
+                              state.joint_pos, state.joint_vel, state.torque)
+        self.filtered_at = state.time
 
 
 def _matrix_quat(rot: np.ndarray) -> np.ndarray:

@@ -45,27 +45,23 @@ class RslEnv(VecEnv):
         self.cfg: dict[str, Any] = {}
         o = env.cfg.observations
         self.noise: dict[str, torch.Tensor] = {}  # half-widths per observation group
-        if o.student_noise > 0:
-            from ams.deploy.layout import noise_widths, student_layout
+        self.drift: EstimateDrift | None = None
+        if o.student_noise > 0 or o.student_estimate_error > 0:
+            from ams.deploy.layout import estimate_error_columns, noise_widths, student_layout
 
             layout = student_layout(env.num_actions, o.history, o.student_future_steps,
                                     o.student_base_state)
-            self.noise["student"] = o.student_noise * torch.tensor(noise_widths(layout))
+            if o.student_noise > 0:
+                self.noise["student"] = o.student_noise * torch.tensor(noise_widths(layout))
+            if o.student_estimate_error > 0 and o.student_base_state:
+                columns, sigma, tau = estimate_error_columns(layout)
+                self.drift = EstimateDrift(columns,
+                                           o.student_estimate_error * torch.tensor(sigma),
+                                           torch.tensor(tau), env.step_dt, env.num_envs)
         if o.teacher_noise > 0:
             from ams.task.observations import teacher_noise_widths
-            from ams.task.randomization import NUM_OBSERVED
 
-            self.noise["teacher"] = o.teacher_noise * teacher_noise_widths(
-                env.num_actions, len(env.bodies), len(env.cfg.command.future_steps),
-                NUM_OBSERVED + env.num_actions)
-        self.drift: EstimateDrift | None = None
-        if o.student_estimate_error > 0 and o.student_base_state:
-            from ams.deploy.layout import estimate_error_columns, student_layout
-
-            columns, sigma, tau = estimate_error_columns(student_layout(
-                env.num_actions, o.history, o.student_future_steps, o.student_base_state))
-            self.drift = EstimateDrift(columns, o.student_estimate_error * torch.tensor(sigma),
-                                       torch.tensor(tau), env.step_dt, env.num_envs)
+            self.noise["teacher"] = o.teacher_noise * teacher_noise_widths(*env.teacher_dims)
         self._obs = self._noisy(env.reset())
         # rsl-rl's symmetry extension hands this env to ams.task.mirror.augment.
         self.mirror = TaskMirror(env.robot, env.bodies, len(env.cfg.command.future_steps),

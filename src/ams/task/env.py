@@ -105,10 +105,15 @@ class TrackingEnv:
         self.reset()
 
     @property
+    def teacher_dims(self) -> tuple[int, int, int, int]:
+        """Joints, tracked bodies, look-ahead steps and randomisation entries: what the
+        teacher's vector is made of (task/observations.py teacher_size)."""
+        return (self.num_actions, len(self.bodies), len(self.cfg.command.future_steps),
+                NUM_OBSERVED + self.num_actions)
+
+    @property
     def teacher_obs_size(self) -> int:
-        return obs.teacher_size(self.num_actions, len(self.bodies),
-                                len(self.cfg.command.future_steps),
-                                NUM_OBSERVED + self.num_actions)
+        return obs.teacher_size(*self.teacher_dims)
 
     @property
     def student_obs_size(self) -> int:
