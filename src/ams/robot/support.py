@@ -75,7 +75,7 @@ def sole_corners(sole_pos: torch.Tensor, foot_rot: torch.Tensor, half: torch.Ten
     """(…, 4, 2) floor-plane corners of soles centred at ``sole_pos`` (…, 3) with foot
     rotations ``foot_rot`` (…, 3, 3) and half-size ``half`` (2,), counter-clockwise."""
     signs = torch.tensor([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]],
-                         dtype=sole_pos.dtype)
+                         dtype=sole_pos.dtype, device=sole_pos.device)
     offsets = signs * half.to(sole_pos.dtype)  # (4, 2) in the foot frame
     axes = foot_rot[..., :2, :2]  # world xy of the foot's x and y axes (columns)
     return sole_pos[..., None, :2] + torch.einsum("...ij,kj->...ki", axes, offsets)
@@ -97,7 +97,8 @@ def support_polygon_distance(point: torch.Tensor, corners: torch.Tensor,
     corners = torch.where(own | ~support.any(1)[:, None, None, None], corners,
                           corners.flip(1))  # a lifted foot's slot repeats the other sole
     pts = corners.reshape(corners.shape[0], 8, 2)
-    a, b = pts[:, _PAIRS[:, 0]], pts[:, _PAIRS[:, 1]]  # (N, P, 2)
+    pairs = _PAIRS.to(pts.device)
+    a, b = pts[:, pairs[:, 0]], pts[:, pairs[:, 1]]  # (N, P, 2)
     edge = b - a
     rel = pts[:, None] - a[:, :, None]  # (N, P, 8, 2)
     cross = edge[..., None, 0] * rel[..., 1] - edge[..., None, 1] * rel[..., 0]

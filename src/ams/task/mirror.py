@@ -108,11 +108,11 @@ class TaskMirror:
         if obs.shape[-1] != len(index):
             raise ValueError(f"{group} observation of size {obs.shape[-1]}, the mirror "
                              f"expects {len(index)}")
-        return obs[..., index] * sign
+        return obs[..., index.to(obs.device)] * sign.to(obs.device)
 
     def actions(self, actions: torch.Tensor) -> torch.Tensor:
         index, sign = self.action
-        return actions[..., index] * sign
+        return actions[..., index.to(actions.device)] * sign.to(actions.device)
 
 
 def augment(env: Any, obs: Any = None, actions: torch.Tensor | None = None
