@@ -29,13 +29,15 @@ def bench_sim_command(
         "does (the one-off compile is timed apart).")] = True,
     backend: Annotated[str, typer.Option(
         help="cpu (MuJoCo's C engine) or warp (MuJoCo Warp; both sides use it)")] = "cpu",
+    device: Annotated[str, typer.Option(
+        help="cpu or cuda[:K] (with --backend warp): where both sides run")] = "cpu",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Task env-steps/s (physics + observations + rewards) against bare physics x4."""
     from ams.task.bench import bench_sim
 
     result = bench_sim(robot, num_envs, seconds, threads, compile_task=compile_task,
-                       backend_kind=backend)
+                       backend_kind=backend, device=device)
     if as_json:
         print(json.dumps(result))
         return

@@ -54,6 +54,17 @@ SaveOpt = Annotated[int | None, typer.Option(
 BackendOpt = Annotated[str | None, typer.Option(
     "--backend", help="Simulator: cpu (MuJoCo's C engine, the default) or warp (MuJoCo "
     "Warp: needs the [gpu] extra).")]
+DeviceOpt = Annotated[str | None, typer.Option(
+    "--device", help="cpu (the default) or cuda[:K]: where the simulator's state, the "
+    "task maths and the networks live (cuda needs --backend warp).")]
+
+
+def runtime_settings(backend: str | None, device: str | None) -> list[str]:
+    """--backend and --device as the run's ``--set`` entries (config.json's runtime)."""
+    return ([f"runtime.backend={backend}"] if backend else []) + \
+        ([f"runtime.device={device}"] if device else [])
+
+
 CompileOpt = Annotated[bool | None, typer.Option(
     "--compile/--no-compile", help="torch.compile the task maths (default: the budget's "
     "choice, on; a one-off ~20-60 s that very short runs may skip).")]

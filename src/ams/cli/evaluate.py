@@ -10,6 +10,7 @@ import typer
 from ams.cli.common import (
     BackendOpt,
     CompileOpt,
+    DeviceOpt,
     EnvsOpt,
     IterOpt,
     RobotOpt,
@@ -32,6 +33,7 @@ def eval_command(
         help="latest (the run's last state), best (its best frame-0 evaluation on the "
              "training clips, kept by ams train) or an iteration number (550)")] = "latest",
     backend: BackendOpt = None,
+    device: DeviceOpt = None,
 ) -> None:
     """Evaluate a policy with the paper's metrics per split (MoCap, Synthetic, All, OOD)."""
     import torch
@@ -42,7 +44,8 @@ def eval_command(
 
     torch.set_num_threads(1)
     evaluate_policy(policy, motions, out, split, randomize, save_rollouts, seed or 0,
-                    checkpoint, runtime=Runtime(backend=backend or "cpu"))
+                    checkpoint, runtime=Runtime(backend=backend or "cpu",
+                                                device=device or "cpu"))
     print(render(table_rows([out]))["md"], end="")
     console.print(f"metrics in {out / 'metrics.json'}, per motion in {out / 'per_motion.csv'}")
 

@@ -10,12 +10,14 @@ import typer
 from ams.cli.common import (
     BackendOpt,
     CompileOpt,
+    DeviceOpt,
     EnvsOpt,
     IterOpt,
     SaveOpt,
     SeedOpt,
     TimeOpt,
     console,
+    runtime_settings,
 )
 from ams.errors import AmsError
 
@@ -86,6 +88,7 @@ def train(
     seed: SeedOpt = None,
     compile_task: CompileOpt = None,
     backend: BackendOpt = None,
+    device: DeviceOpt = None,
     save_interval: SaveOpt = None,
     symmetry: Annotated[str | None, typer.Option(
         help="Left-right mirror symmetry: none, augment (mirrored samples) or loss "
@@ -105,7 +108,7 @@ def train(
     def new():
         if motions is None or out is None:
             raise AmsError("ams train needs --motions LIB and --out RUN (or --resume RUN)")
-        extra = [f"runtime.backend={backend}"] if backend else []
+        extra = runtime_settings(backend, device)
         return session.new_teacher(preset, motions, out, budget, num_envs=num_envs,
                                    max_iterations=max_iterations, time_limit_min=time_limit,
                                    seed=seed, compile=compile_task, save_interval=save_interval,
@@ -126,6 +129,8 @@ def distill(
     teacher_checkpoint: Annotated[str, typer.Option(
         help="The teacher's latest, best (its best frame-0 evaluation) or N (iteration N's "
              "periodic checkpoint).")] = "latest",
+    backend: BackendOpt = None,
+    device: DeviceOpt = None,
     settings: Annotated[list[str] | None, typer.Option(
         "--set", help="KEY=VALUE on top of the teacher's config, repeatable "
                       "(distill_epochs=1, distill_learning_rate=3e-4).")] = None,
@@ -140,6 +145,7 @@ def distill(
         return session.new_student(teacher, out, motions, teacher_checkpoint,
                                    num_envs=num_envs,
                                    max_iterations=max_iterations, time_limit_min=time_limit,
-                                   seed=seed, settings=settings)
+                                   seed=seed,
+                                   settings=runtime_settings(backend, device) + (settings or []))
 
     _start_or_resume(resume, new, max_iterations, time_limit, "student")

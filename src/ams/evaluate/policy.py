@@ -33,6 +33,7 @@ class Policy:
         self.model = build_model(model_spec(p, stochastic=self.kind == "teacher"), obs,
                                  {obs_set: [group]}, obs_set, num_actions)
         self.model.load_state_dict(deployable_state(loaded, key))
+        self.model.to(next(iter(example_obs.values())).device)  # where the env steps
         self.model.eval()
 
     @torch.no_grad()

@@ -48,16 +48,16 @@ def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
         ids = torch.arange(len(group))
         obs = env.reset_to(ids, ids, torch.zeros_like(ids))
         policy = policy or make_policy(obs, env.num_actions)
-        lengths = env.bank.lengths
+        lengths = env.bank.lengths.cpu()
         records: dict[str, list] = {k: [] for k in ("pos", "ref", "c", "rc", "v", "q")}
         for _ in range(int(lengths.max()) - 1):
             obs, _, _, info = env.step(policy(obs))
             ctx = info.context
-            records["pos"].append(ctx.body_pos.numpy().copy())
-            records["ref"].append(ctx.ref.body_pos_w.numpy().copy())
-            records["c"].append(ctx.foot_contact.numpy().copy())
-            records["rc"].append(ctx.ref.contacts.numpy().copy())
-            records["v"].append(ctx.foot_vel.numpy().copy())
+            records["pos"].append(ctx.body_pos.cpu().numpy().copy())
+            records["ref"].append(ctx.ref.body_pos_w.cpu().numpy().copy())
+            records["c"].append(ctx.foot_contact.cpu().numpy().copy())
+            records["rc"].append(ctx.ref.contacts.cpu().numpy().copy())
+            records["v"].append(ctx.foot_vel.cpu().numpy().copy())
             records["q"].append(info.qpos)
         env.close()
         stacked = {k: np.stack(v, axis=1) for k, v in records.items()}  # (N, T, ...)

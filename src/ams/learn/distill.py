@@ -50,12 +50,13 @@ class Distiller(Trainer):
                       {"teacher": True}, strict=True)
         # The teacher's sampling probabilities carry over (DAgger has no rewards, so no σ).
         if teacher_state["motion_names"] == self.motion_names:
-            self.env.adaptive.sampling_probs = teacher_state["sampling_probs"].clone()
+            self.env.adaptive.sampling_probs = teacher_state["sampling_probs"].to(
+                self.env.device).clone()
 
     def build_algorithm(self):
         return Distillation.construct_algorithm(self.venv.get_observations(), self.venv,
                                                 distill_cfg(self.cfg, self.teacher_cfg, self.ranks),
-                                                "cpu")
+                                                str(self.env.device))
 
     def state_dict(self) -> dict:
         state = super().state_dict()

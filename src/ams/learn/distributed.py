@@ -7,17 +7,22 @@ shaping and the failure bins behind the start frames are summed over ranks befor
 update, so every rank computes the same probabilities and σ tables, equal to what one
 process computes from the pooled statistics. The frame-0 evaluation needs no exchange:
 it is deterministic and every rank holds the same weights. Only rank 0 writes the run
-folder. The process group is gloo: the task and the update run on the CPU (tests run two
-processes here).
+folder. On the CPU the process group is gloo (tests run two processes here); on GPUs each
+rank takes the GPU of its local rank, the networks' gradients go through NCCL and the
+statistics above, kept on the host, through gloo.
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import torch
 import torch.distributed as dist
+
+if TYPE_CHECKING:
+    from ams.task.config import Runtime
 
 
 @dataclass(frozen=True)
@@ -43,6 +48,18 @@ class Ranks:
 
 
 ONE_PROCESS = Ranks()
+
+
+def process_group_backend(device: str) -> str:
+    """gloo for host tensors; beside it NCCL for CUDA ones when the run is on GPUs."""
+    return "cpu:gloo,cuda:nccl" if device.startswith("cuda") else "gloo"
+
+
+def rank_runtime(runtime: Runtime, ranks: Ranks) -> Runtime:
+    """Each rank of a multi-GPU run on its own GPU: "cuda" means cuda:LOCAL_RANK."""
+    if ranks.distributed and runtime.device == "cuda":
+        return replace(runtime, device=f"cuda:{ranks.local_rank}")
+    return runtime
 
 
 def from_environment(backend: str = "gloo") -> Ranks:

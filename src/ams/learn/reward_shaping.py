@@ -54,6 +54,8 @@ def update_sigma(sigma: dict[str, torch.Tensor], defaults: dict[str, float], tab
     for name, mean in table.means().items():
         if name not in sigma:
             continue
-        new = (1 - cfg.alpha) * sigma[name].double() + cfg.alpha * mean
+        device = sigma[name].device  # the env's (the table is kept on the host)
+        new = (1 - cfg.alpha) * sigma[name].double() + cfg.alpha * mean.to(device)
         new = new.clamp(cfg.min_scale * defaults[name], cfg.max_scale * defaults[name])
-        sigma[name][seen] = new[seen].float()
+        rows = seen.to(device)
+        sigma[name][rows] = new[rows].float()

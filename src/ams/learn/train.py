@@ -26,6 +26,8 @@ from ams.learn.distributed import (
     any_rank,
     from_environment,
     max_over_ranks,
+    process_group_backend,
+    rank_runtime,
     sum_over_ranks,
 )
 from ams.learn.models import model_spec
@@ -96,11 +98,12 @@ class Trainer:
         self.run = RunDir(out)
         # Under torchrun each rank steps its own environments (its own seed); rank 0's
         # weights are broadcast, and only rank 0 writes the run folder (learn/distributed).
-        self.ranks = from_environment()
+        self.ranks = from_environment(process_group_backend(cfg.runtime.device))
         torch.manual_seed(cfg.seed + self.ranks.rank)  # exploration noise differs by rank
         robot = load_robot(cfg.task.robot)
         self.env = TrackingEnv(cfg.task, robot, clips, cfg.num_envs,
-                               seed=cfg.seed + self.ranks.rank, runtime=cfg.runtime)
+                               seed=cfg.seed + self.ranks.rank,
+                               runtime=rank_runtime(cfg.runtime, self.ranks))
         self.venv = RslEnv(self.env)
         with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models
             self.alg = self.build_algorithm()
@@ -121,7 +124,7 @@ class Trainer:
                                     cfg.start_bins) if cfg.start_bins else None
         if self.start_bins:
             self.env.adaptive.start_bin_frames = self.start_bins.bin_frames
-            self.env.adaptive.start_probs = self.start_bins.probabilities()
+            self.env.adaptive.start_probs = self.start_bins.probabilities().to(self.env.device)
         self.motion_names = self.env.bank.names
         self.update_threads = os.cpu_count() or 1
         self.best_score: tuple[float, float] | None = None  # of the best frame-0 evaluation
@@ -132,18 +135,21 @@ class Trainer:
 
     def build_algorithm(self):
         return PPO.construct_algorithm(self.venv.get_observations(), self.venv,
-                                       ppo_cfg(self.cfg, self.ranks), "cpu")
+                                       ppo_cfg(self.cfg, self.ranks), str(self.env.device))
 
     # -- state ---------------------------------------------------------------------------
     def state_dict(self) -> dict:
         return {
             "algorithm": self.alg.save(), "learning_rate": self.alg.learning_rate,
             "iteration": self.iteration, "trained_s": self.trained_s,
-            "sampling_probs": self.env.adaptive.sampling_probs.clone(),
-            "sigma": {k: v.clone() for k, v in self.env.adaptive.sigma.items()},
+            "sampling_probs": self.env.adaptive.sampling_probs.cpu().clone(),
+            "sigma": {k: v.cpu().clone() for k, v in self.env.adaptive.sigma.items()},
             "outcomes": self.outcomes.state_dict(), "errors": self.errors.state_dict(),
             "motion_names": self.motion_names, "env_generator": self.env.generator.get_state(),
             "torch_rng": torch.get_rng_state(), "config": to_dict(self.cfg),
+            # The policy's exploration noise is drawn on the env's device.
+            "device_rng": torch.cuda.get_rng_state(self.env.device)
+            if self.env.device.type == "cuda" else None,
             "start_bins": self.start_bins.state_dict() if self.start_bins else None,
             "best_score": list(self.best_score) if self.best_score else None,
             "failed_before": self.failed_before.clone(),
@@ -163,14 +169,17 @@ class Trainer:
             group["lr"] = state["learning_rate"]
         self.iteration = state["iteration"]
         self.trained_s = float(state.get("trained_s", 0.0))
-        self.env.adaptive.sampling_probs = state["sampling_probs"].clone()
+        device = self.env.device
+        self.env.adaptive.sampling_probs = state["sampling_probs"].to(device).clone()
         for key, value in state["sigma"].items():
-            self.env.adaptive.sigma[key] = value.clone()
+            self.env.adaptive.sigma[key] = value.to(device).clone()
         self.outcomes.load_state_dict(state["outcomes"])
         self.errors.load_state_dict(state["errors"])
         if self.ranks.is_main:  # the checkpoint holds rank 0's robots and random streams
             self.env.generator.set_state(state["env_generator"])
             torch.set_rng_state(state["torch_rng"])
+            if state.get("device_rng") is not None and device.type == "cuda":
+                torch.cuda.set_rng_state(state["device_rng"], device)
         if self.average and state.get(AVERAGE_KEY):
             self.average.load_state_dict(state[AVERAGE_KEY])
         if "failed_before" in state:
@@ -181,7 +190,8 @@ class Trainer:
             self.start_bins.load_state_dict(state["start_bins"])
         if "env" in state and self.ranks.is_main:
             self.env.load_state_dict(state["env"])
-            self.venv._obs = {k: v.clone() for k, v in state["observations"].items()}
+            self.venv._obs = {k: v.to(self.env.device).clone()
+                              for k, v in state["observations"].items()}
             self.venv.load_noise_state(state.get("observation_noise"))
 
     def eval_policy(self) -> Callable[[dict[str, torch.Tensor]], torch.Tensor]:
@@ -189,10 +199,12 @@ class Trainer:
         deterministic (its mean action), for evaluation rollouts."""
         model = self.average.policy if self.average else self.alg.get_policy()
         group = self.policy_group
+        device = self.env.device  # the networks'; evaluation's own env may be elsewhere
 
         @torch.no_grad()
         def act(obs: dict[str, torch.Tensor]) -> torch.Tensor:
-            return model(TensorDict({group: obs[group]}, batch_size=[obs[group].shape[0]]))
+            x = obs[group]
+            return model(TensorDict({group: x.to(device)}, batch_size=[x.shape[0]])).to(x.device)
 
         return act
 
@@ -247,9 +259,11 @@ class Trainer:
         sampling = self.cfg.adaptive_sampling
         if sampling is None or not seen.any():
             return
+        # On the host: a few numbers per motion, once per evaluation.
         self.env.adaptive.sampling_probs = update_probabilities(
-            self.env.adaptive.sampling_probs, failed, e_mean, e_max, seen, sampling,
-            source=self.env.bank.is_synthetic, failed_before=self.failed_before)
+            self.env.adaptive.sampling_probs.cpu(), failed, e_mean, e_max, seen, sampling,
+            source=self.env.bank.is_synthetic.cpu(), failed_before=self.failed_before
+        ).to(self.env.device)
         self.failed_before = torch.where(seen, failed, self.failed_before)
         if self.ranks.is_main:
             self.run.append_line("sampling_history.jsonl", {
@@ -328,8 +342,8 @@ class Trainer:
         # errors_packed holds info.errors side by side in that dict's order: split it by
         # the same dict's widths, so each table is found by its term's name.
         layout = {name: table.shape[1] for name, table in self.env.info.errors.items()}
-        self.errors.add(torch.cat(motions), dict(zip(
-            layout, torch.cat(errors).split(list(layout.values()), dim=1), strict=True)))
+        self.errors.add(torch.cat(motions).cpu(), dict(zip(
+            layout, torch.cat(errors).cpu().split(list(layout.values()), dim=1), strict=True)))
         term_sums = dict(zip(self.env.info.terms,
                              torch.stack(term_means).sum(0).tolist(), strict=True))
         collect = time.perf_counter() - start
@@ -348,7 +362,7 @@ class Trainer:
                                    torch.tensor([r.end_frame for r in failed], dtype=torch.long))
             sum_over_ranks(self.start_bins.pending)
             self.start_bins.update()
-            self.env.adaptive.start_probs = self.start_bins.probabilities()
+            self.env.adaptive.start_probs = self.start_bins.probabilities().to(self.env.device)
         self.iteration += 1
         logs = {f"Loss/{k}": float(v) for k, v in losses.items()}
         logs.update({f"Reward/{k}": v / steps for k, v in term_sums.items()})

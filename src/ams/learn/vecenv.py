@@ -18,14 +18,14 @@ class EstimateDrift:
     zero when an episode starts (the estimator starts on the truth)."""
 
     def __init__(self, columns: list[int], sigma: torch.Tensor, tau: torch.Tensor,
-                 dt: float, num_envs: int):
-        self.columns = torch.tensor(columns, dtype=torch.long)
-        self.decay = torch.exp(-dt / tau)
-        self.kick = sigma * torch.sqrt(1 - self.decay ** 2)
-        self.error = torch.zeros(num_envs, len(columns))
+                 dt: float, num_envs: int, device: torch.device | str = "cpu"):
+        self.columns = torch.tensor(columns, dtype=torch.long, device=device)
+        self.decay = torch.exp(-dt / tau).to(device)
+        self.kick = (sigma.to(device) * torch.sqrt(1 - self.decay ** 2))
+        self.error = torch.zeros(num_envs, len(columns), device=device)
 
     def advance(self, generator: torch.Generator, restarted: torch.Tensor) -> None:
-        step = torch.randn(self.error.shape, generator=generator)
+        step = torch.randn(self.error.shape, generator=generator, device=self.error.device)
         self.error = torch.where(restarted[:, None], torch.zeros_like(self.error),
                                  self.error * self.decay + self.kick * step)
 
@@ -41,7 +41,7 @@ class RslEnv(VecEnv):
         self.num_envs = env.num_envs
         self.num_actions = env.num_actions
         self.max_episode_length = env.spec.max_episode_steps
-        self.device = "cpu"
+        self.device = str(env.device)
         self.cfg: dict[str, Any] = {}
         o = env.cfg.observations
         self.noise: dict[str, torch.Tensor] = {}  # half-widths per observation group
@@ -52,16 +52,19 @@ class RslEnv(VecEnv):
             layout = student_layout(env.num_actions, o.history, o.student_future_steps,
                                     o.student_base_state)
             if o.student_noise > 0:
-                self.noise["student"] = o.student_noise * torch.tensor(noise_widths(layout))
+                self.noise["student"] = o.student_noise * torch.tensor(
+                    noise_widths(layout), device=env.device)
             if o.student_estimate_error > 0 and o.student_base_state:
                 columns, sigma, tau = estimate_error_columns(layout)
                 self.drift = EstimateDrift(columns,
                                            o.student_estimate_error * torch.tensor(sigma),
-                                           torch.tensor(tau), env.step_dt, env.num_envs)
+                                           torch.tensor(tau), env.step_dt, env.num_envs,
+                                           env.device)
         if o.teacher_noise > 0:
             from ams.task.observations import teacher_noise_widths
 
-            self.noise["teacher"] = o.teacher_noise * teacher_noise_widths(*env.teacher_dims)
+            self.noise["teacher"] = o.teacher_noise * teacher_noise_widths(
+                *env.teacher_dims).to(env.device)
         self._obs = self._noisy(env.reset())
         # rsl-rl's symmetry extension hands this env to ams.task.mirror.augment.
         self.mirror = TaskMirror(env.robot, env.bodies, len(env.cfg.command.future_steps),
@@ -81,7 +84,8 @@ class RslEnv(VecEnv):
         exactly; evaluation builds its own env and sees none."""
         noisy = dict(obs)
         for group, widths in self.noise.items():
-            u = torch.rand(obs[group].shape, generator=self.env.generator)
+            u = torch.rand(obs[group].shape, generator=self.env.generator,
+                           device=obs[group].device)
             noisy[group] = obs[group] + (2 * u - 1) * widths
         if self.drift is not None:
             noisy["student"] = self.drift.apply(noisy["student"])

@@ -236,8 +236,10 @@ class MujocoCpuBackend:
         # cvel is the spatial velocity about the subtree CoM; move it to each body origin.
         lin = cvel[..., 3:] + torch.cross(ang, pos - com[:, None], dim=-1)
         return SimState(
-            joint_pos=qpos[:, self._joint_qpos],
-            joint_vel=qvel[:, self._joint_qvel],
+            # The buffers' device (a no-op where they are): the task's maths can be
+            # checked on another device than the one this backend steps.
+            joint_pos=qpos[:, self._joint_qpos.to(qpos.device)],
+            joint_vel=qvel[:, self._joint_qvel.to(qvel.device)],
             body_pos_w=pos,
             body_rot_w=xmat.reshape(xmat.shape[0], -1, 3, 3),
             body_lin_vel_w=lin,

@@ -15,6 +15,8 @@ same fields the C backend changes per model copy.
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from typing import Any
 
 import mujoco
@@ -96,6 +98,24 @@ class MujocoWarpBackend:
         return torch.device("cuda", self.device.ordinal) if self.device.is_cuda \
             else torch.device("cpu")
 
+    @contextlib.contextmanager
+    def _device_work(self) -> Iterator[None]:
+        """Warp's kernels on this backend's device, ordered with torch's work there: on
+        CUDA, Warp's stream first waits for what torch queued (PD targets, reset states),
+        and torch's stream then waits for Warp's (the task reads the new state); each on
+        its own stream otherwise, a read could overtake a write. A host device runs both
+        in program order."""
+        wp = self._wp
+        with wp.ScopedDevice(self.device):
+            if not self.device.is_cuda:
+                yield
+                return
+            warp_stream = wp.get_stream(self.device)
+            torch_stream = wp.stream_from_torch(torch.cuda.current_stream(self.torch_device))
+            warp_stream.wait_stream(torch_stream)
+            yield
+            torch_stream.wait_stream(warp_stream)
+
     def _torch(self, array: Any) -> torch.Tensor:
         """A torch view of a Warp array (no copy); vector and matrix elements unrolled."""
         return self._wp.to_torch(array)
@@ -116,7 +136,7 @@ class MujocoWarpBackend:
     # -- the backend interface -----------------------------------------------------------
     def step(self) -> None:
         wp = self._wp
-        with wp.ScopedDevice(self.device):
+        with self._device_work():
             if not self.device.is_cuda:
                 self._run_period()
                 return
@@ -130,7 +150,7 @@ class MujocoWarpBackend:
 
     def bare_physics_step(self) -> None:
         """Only the substeps: the benchmark's baseline."""
-        with self._wp.ScopedDevice(self.device):
+        with self._device_work():
             for _ in range(self.decimation):
                 self._mjw.step(self.m, self.d)
 
@@ -142,21 +162,21 @@ class MujocoWarpBackend:
         pose and velocity, PD targets at the pose; then forward dynamics for those worlds.
         `forward` runs on every world, so the contact forces of the others are put back:
         theirs stay those of their last step, as on the C backend."""
-        wp, mjw = self._wp, self._mjw
+        mjw = self._mjw
         ids = torch.as_tensor(np.asarray(env_ids), dtype=torch.long, device=self.torch_device)
         if len(ids) == 0:
             return
         mask = torch.zeros(self.num_envs, dtype=torch.bool, device=self.torch_device)
         mask[ids] = True
         keep_cfrc = self._cfrc.clone()
-        with wp.ScopedDevice(self.device):
-            self._torch(self._reset_mask).copy_(mask)
+        self._torch(self._reset_mask).copy_(mask)
+        with self._device_work():
             mjw.reset_data(self.m, self.d, reset=self._reset_mask)
-            q = torch.as_tensor(qpos, dtype=torch.float32, device=self.torch_device)
-            self._qpos[ids] = q
-            self._qvel[ids] = torch.as_tensor(qvel, dtype=torch.float32,
-                                              device=self.torch_device)
-            self._ctrl[ids] = q[:, self._joint_qpos]
+        q = torch.as_tensor(qpos, dtype=torch.float32, device=self.torch_device)
+        self._qpos[ids] = q
+        self._qvel[ids] = torch.as_tensor(qvel, dtype=torch.float32, device=self.torch_device)
+        self._ctrl[ids] = q[:, self._joint_qpos]
+        with self._device_work():
             mjw.forward(self.m, self.d)
         self._cfrc[~mask] = keep_cfrc[~mask]
 
@@ -231,8 +251,10 @@ class MujocoWarpBackend:
         ang = cvel[:, 1:, :3]
         lin = cvel[:, 1:, 3:] + torch.cross(ang, pos - com[:, None], dim=-1)
         return SimState(
-            joint_pos=qpos[:, self._joint_qpos],
-            joint_vel=qvel[:, self._joint_qvel],
+            # The buffers' device (a no-op where they are): the task's maths can be
+            # checked on another device than the one this backend steps.
+            joint_pos=qpos[:, self._joint_qpos.to(qpos.device)],
+            joint_vel=qvel[:, self._joint_qvel.to(qvel.device)],
             body_pos_w=pos,
             body_rot_w=xmat[:, 1:].reshape(xmat.shape[0], -1, 3, 3),
             body_lin_vel_w=lin,

@@ -36,10 +36,13 @@ class AdaptiveState:
                 "assist_scale": self.assist_scale.clone()}
 
     def load_state_dict(self, state: dict) -> None:
-        self.sampling_probs = state["sampling_probs"].clone()
+        """Restore ``state_dict``'s values on this state's device (a checkpoint is saved
+        from wherever the run was and read back on the host)."""
+        device = self.sampling_probs.device
+        self.sampling_probs = state["sampling_probs"].to(device).clone()
         for key, value in state["sigma"].items():
-            self.sigma[key] = value.clone()
-        self.start_probs = state["start_probs"].clone()
+            self.sigma[key] = value.to(device).clone()
+        self.start_probs = state["start_probs"].to(device).clone()
         self.start_bin_frames = int(state["start_bin_frames"])
         self.termination_scale.copy_(state["termination_scale"])
         self.assist_scale.copy_(state["assist_scale"])

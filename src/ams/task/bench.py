@@ -37,14 +37,24 @@ def bare_twin(backend: Backend, robot: Robot, num_envs: int, decimation: int) ->
     return MujocoCpuBackend(robot, num_envs, threads=backend.threads, decimation=decimation)
 
 
+def synchronize(device: torch.device) -> None:
+    """Wait for the device's queued work: a GPU's kernels run after their launch returns,
+    so a clock read without this times the launches, not the work."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
 def bare_physics_seconds(source: Backend, physics: Backend, steps: int) -> float:
     """Seconds for ``steps`` bare physics steps of ``physics`` started from ``source``'s
     robots as they stand (pose, velocity, PD targets, warm start): the baseline round of
     every benchmark here, on the same physical situations as the side it is compared to."""
     physics.load_state_dict(source.state_dict())
+    device = physics.raw[0].device
+    synchronize(device)
     tick = time.perf_counter()
     for _ in range(steps):
         physics.bare_physics_step()
+    synchronize(device)
     return time.perf_counter() - tick
 
 
@@ -64,7 +74,8 @@ def _op_cost_us(before: Callable[[], object], samples: int = 40) -> float:
 
 def bench_sim(robot_name: str = DEFAULT_ROBOT, num_envs: int = 64, seconds: float = 10.0,
               threads: int | None = None, preset: str = "ams", steps_per_round: int = 25,
-              compile_task: bool = True, backend_kind: str = "cpu") -> dict:
+              compile_task: bool = True, backend_kind: str = "cpu", device: str = "cpu"
+              ) -> dict:
     """Alternate rounds of ``steps_per_round`` bare physics steps and as many task steps,
     both from the same robot states, until ``seconds`` have passed. The ratio is the
     median over rounds of physics time / task time: a burst of load from a neighbour on a
@@ -76,14 +87,14 @@ def bench_sim(robot_name: str = DEFAULT_ROBOT, num_envs: int = 64, seconds: floa
     cfg = task_preset(preset)
     env = TrackingEnv(cfg, robot, [standing_reference(robot, seconds=20.0)], num_envs, seed=0,
                       runtime=Runtime(compile=compile_task, threads=threads,
-                                      backend=backend_kind))
+                                      backend=backend_kind, device=device))
     backend = env.backend
     assert isinstance(backend, MujocoCpuBackend | MujocoWarpBackend)
     # Bare physics of the same kind on its own data (same model, same threads or device),
     # started each round from the task's robots as they stand (pose, velocity, PD targets,
     # warm start), so both sides step the same physical situations.
     physics = bare_twin(backend, robot, num_envs, cfg.decimation)
-    actions = torch.zeros(num_envs, robot.num_dof)
+    actions = torch.zeros(num_envs, robot.num_dof, device=env.device)
     start = time.perf_counter()
     for _ in range(3):  # compiles (when asked) and warms up
         env.step(actions)
@@ -94,9 +105,11 @@ def bench_sim(robot_name: str = DEFAULT_ROBOT, num_envs: int = 64, seconds: floa
     deadline = time.perf_counter() + seconds
     while time.perf_counter() < deadline or len(task_times) < 3:
         physics_times.append(bare_physics_seconds(backend, physics, steps_per_round))
+        synchronize(env.device)
         tick = time.perf_counter()
         for _ in range(steps_per_round):
             env.step(actions)
+        synchronize(env.device)
         task_times.append(time.perf_counter() - tick)
     warm_op_us = _op_cost_us(lambda: None)
     op_after_physics_us = _op_cost_us(physics.bare_physics_step)
@@ -108,6 +121,7 @@ def bench_sim(robot_name: str = DEFAULT_ROBOT, num_envs: int = 64, seconds: floa
     ratio = float(np.median(np.array(physics_times) / np.array(task_times)))
     return {
         "robot": robot_name, "num_envs": num_envs, "backend": backend_kind,
+        "device": str(env.device),
         "threads": getattr(backend, "threads", 1),
         "seconds": seconds, "preset": preset, "compiled": compile_task,
         "warmup_s": round(warmup_s, 1), "rounds": len(task_times),

@@ -222,15 +222,30 @@ class Runtime:
     threads: int | None = None  # physics threads; None: every core
     # The simulator: "cpu" (MuJoCo's C engine on a thread pool, the default) or "warp"
     # (MuJoCo Warp, all environments as the worlds of one model; ams.sim.mujoco_warp).
-    # Warp runs on the CPU device here: the task's torch maths are on the CPU, and a CUDA
-    # device needs them there as well (not built yet).
     backend: str = "cpu"
+    # Where the simulator's state, the task's torch maths and the networks live: "cpu" or
+    # "cuda[:k]" (with backend "warp": the C engine's state is host memory).
+    device: str = "cpu"
 
     def __post_init__(self) -> None:
         check_choice("runtime.backend", self.backend, SIM_BACKENDS)
+        check_device(self.device, self.backend)
 
 
 SIM_BACKENDS = ("cpu", "warp")
+
+
+def check_device(device: str, backend: str) -> None:
+    """A device torch can name, and one the backend can run on."""
+    from ams.errors import AmsError
+
+    kind, _, index = device.partition(":")
+    if kind not in ("cpu", "cuda") or (index and not index.isdigit()) or \
+            (kind == "cpu" and index):
+        raise AmsError(f"runtime.device {device!r}: expected cpu, cuda or cuda:K")
+    if kind == "cuda" and backend != "warp":
+        raise AmsError(f"runtime.device {device!r} needs runtime.backend 'warp' "
+                       "(MuJoCo's C engine steps host memory)")
 
 
 PRESETS: dict[str, TaskConfig] = {

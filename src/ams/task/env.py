@@ -22,6 +22,7 @@ from ams.task import observations as obs
 from ams.task.adaptive import AdaptiveState
 from ams.task.config import Runtime, TaskConfig
 from ams.task.context import StepContext
+from ams.task.device import to_device
 from ams.task.episode import EpisodeState
 from ams.task.motions import MotionBank
 from ams.task.randomization import NUM_OBSERVED, Randomizer
@@ -65,29 +66,35 @@ class TrackingEnv:
         check_terms(cfg.rewards)
         runtime = runtime or Runtime()
         self.cfg, self.robot, self.num_envs = cfg, robot, num_envs
-        self.generator = torch.Generator().manual_seed(seed)
         self.backend = backend or make_backend(
             runtime.backend, robot, num_envs, decimation=cfg.decimation,
-            per_env_models=cfg.randomization.enabled, threads=runtime.threads)
+            per_env_models=cfg.randomization.enabled, threads=runtime.threads,
+            device=runtime.device)
+        # The task's tensors live where the simulator's state does (task/device.py).
+        self.device = self.backend.raw[0].device
+        self.generator = torch.Generator(self.device).manual_seed(seed)
         self.step_dt = self.backend.step_dt
         self.bodies = tracked_bodies(robot)
         self.bank = MotionBank(clips, robot, self.bodies, fps=1.0 / self.step_dt,
-                               feedforward=cfg.command.action_offset == "feedforward")
+                               feedforward=cfg.command.action_offset == "feedforward"
+                               ).to(self.device)
         self.num_motions = self.bank.num_motions
         self.num_actions = robot.num_dof
         self.randomizer = Randomizer(cfg.randomization, num_envs, len(robot.body_names),
-                                     robot.num_dof, robot.body_index("torso_link"), seed)
+                                     robot.num_dof, robot.body_index("torso_link"), seed,
+                                     device=self.device)
         max_delay = cfg.randomization.action_delay_steps[1] if cfg.randomization.enabled else 0
         # The constants the kernels read (task/spec.py).
-        self.spec = build_spec(cfg, robot, self.bank, self.bodies, self.backend.state_from,
-                               self.step_dt, delayed=max_delay > 0,
-                               randomized=self.randomizer.enabled)
+        self.spec = to_device(build_spec(
+            cfg, robot, self.bank, self.bodies, self.backend.state_from, self.step_dt,
+            delayed=max_delay > 0, randomized=self.randomizer.enabled), self.device)
         # What learning adapts (task/adaptive.py); learn/ changes nothing else of the env.
-        self.adaptive = AdaptiveState.initial(self.num_motions, self.spec.initial_sigma(),
-                                              int(self.bank.lengths.max()))
+        self.adaptive = to_device(AdaptiveState.initial(
+            self.num_motions, self.spec.initial_sigma(), int(self.bank.lengths.max())),
+            self.device)
         # What each step carries to the next (task/episode.py); the kernels return a new one.
-        self.episode = EpisodeState.zeros(num_envs, robot.num_dof, max_delay + 1,
-                                          cfg.observations.history)
+        self.episode = to_device(EpisodeState.zeros(num_envs, robot.num_dof, max_delay + 1,
+                                                    cfg.observations.history), self.device)
         self.episode_records: list[EpisodeRecord] = []
         self.info = StepInfo()
         # Put each step's StepContext (pre-reset state) in ``info.context``: evaluation
@@ -136,7 +143,8 @@ class TrackingEnv:
 
     # -- episode control -----------------------------------------------------------------
     def reset(self) -> dict[str, torch.Tensor]:
-        return self._observe(self._reset_envs(torch.arange(self.num_envs)))
+        return self._observe(self._reset_envs(torch.arange(self.num_envs,
+                                                           device=self.device)))
 
     def _reset_envs(self, ids: torch.Tensor) -> torch.Tensor:
         """Reference state initialisation: a motion by sampling probability, a start frame
@@ -145,7 +153,7 @@ class TrackingEnv:
         adaptive = self.adaptive
         motion = torch.multinomial(adaptive.sampling_probs, self.num_envs, replacement=True,
                                    generator=self.generator)
-        u = torch.rand(2, self.num_envs, generator=self.generator)
+        u = torch.rand(2, self.num_envs, generator=self.generator, device=self.device)
         frame = self.bank.start_frame(motion, u[0], u[1], adaptive.start_probs,
                                       adaptive.start_bin_frames)
         return self._start(ids, motion, frame)
@@ -154,19 +162,24 @@ class TrackingEnv:
                  ) -> dict[str, torch.Tensor]:
         """Start the given environments on (motion, frame), e.g. frame 0 for evaluation;
         returns the observations of all environments."""
+        dev = self.device
+        ids = torch.as_tensor(ids, device=dev)
         full_motion, full_frame = self.episode.motion.clone(), self.episode.frame.clone()
-        full_motion[ids], full_frame[ids] = motion, frame
+        full_motion[ids] = torch.as_tensor(motion, device=dev)
+        full_frame[ids] = torch.as_tensor(frame, device=dev)
         return self._observe(self._start(ids, full_motion, full_frame))
 
     def _start(self, ids: torch.Tensor, motion: torch.Tensor, frame: torch.Tensor
                ) -> torch.Tensor:
         """Put the ``ids`` environments on rows ``ids`` of (motion, frame) (N,)."""
-        fresh = torch.zeros(self.num_envs, dtype=torch.bool)
+        ids = torch.as_tensor(ids, device=self.device)
+        fresh = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         fresh[ids] = True
-        uniform = torch.rand(self.num_envs, 2 + self.num_actions, generator=self.generator)
+        uniform = torch.rand(self.num_envs, 2 + self.num_actions, generator=self.generator,
+                             device=self.device)
         restarted = self._restart(self.spec, fresh, motion, frame, uniform, self.episode)
         self.episode = restarted.episode
-        self._reset_simulation(ids.numpy(), restarted.qpos, restarted.qvel)
+        self._reset_simulation(ids.cpu().numpy(), restarted.qpos, restarted.qvel)
         return fresh
 
     def _reset_simulation(self, env_ids: np.ndarray, qpos: torch.Tensor, qvel: torch.Tensor
@@ -174,7 +187,7 @@ class TrackingEnv:
         """New episode parameters and the (N, ·) restart state's ``env_ids`` rows."""
         if self.randomizer.enabled:
             self.backend.set_model_params(env_ids, self.randomizer.sample(env_ids))
-        self.backend.reset(env_ids, qpos.numpy()[env_ids], qvel.numpy()[env_ids])
+        self.backend.reset(env_ids, qpos.cpu().numpy()[env_ids], qvel.cpu().numpy()[env_ids])
 
     def context(self) -> StepContext:
         return kernels.context(self.spec, self.backend.raw, self.episode)
@@ -188,9 +201,10 @@ class TrackingEnv:
         self.backend.set_targets(commanded.targets)
         if self._assist is not None:
             self.backend.set_root_wrench(self._assist(
-                self.spec, self.backend.raw, self.episode, self.adaptive.assist_scale).numpy())
+                self.spec, self.backend.raw, self.episode, self.adaptive.assist_scale
+            ).cpu().numpy())
         if self.randomizer.enabled:
-            due, delta = self.randomizer.pushes(self.episode.episode_step.numpy()
+            due, delta = self.randomizer.pushes(self.episode.episode_step.cpu().numpy()
                                                 * self.step_dt)
             if len(due):
                 self.backend.add_root_velocity(due, delta)
@@ -202,7 +216,8 @@ class TrackingEnv:
         adaptive = self.adaptive
         proposal = torch.multinomial(adaptive.sampling_probs, self.num_envs, replacement=True,
                                      generator=self.generator)
-        draws = torch.rand(self.num_envs, 4 + self.num_actions, generator=self.generator)
+        draws = torch.rand(self.num_envs, 4 + self.num_actions, generator=self.generator,
+                           device=self.device)
         out = self._evaluate(self.spec, self.backend.raw, self.episode, adaptive, proposal,
                              draws, self.keep_context)
         # A new StepInfo each step: one handed out earlier keeps describing its own step.
@@ -218,7 +233,8 @@ class TrackingEnv:
                 self.episode_records.append(EpisodeRecord(
                     int(motion), bool(failed), error_sum / max(steps, 1), error_max,
                     int(steps), int(end)))
-            self._reset_simulation(done_ids.numpy(), out.restart.qpos, out.restart.qvel)
+            self._reset_simulation(done_ids.cpu().numpy(), out.restart.qpos,
+                                   out.restart.qvel)
         return self._observe(out.dones), out.rewards, out.dones, info
 
     def take_finished(self) -> list[EpisodeRecord]:
@@ -250,7 +266,7 @@ class TrackingEnv:
                 **self.episode.state_dict()}
 
     def load_state_dict(self, state: dict) -> None:
-        self.episode = EpisodeState.from_state_dict(state)
+        self.episode = to_device(EpisodeState.from_state_dict(state), self.device)
         self.generator.set_state(state["generator"])
         adaptive = state.get("adaptive")
         if adaptive is None:  # a checkpoint from before the adaptive state had its own home

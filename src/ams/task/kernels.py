@@ -128,7 +128,8 @@ def joint_targets(spec: StepSpec, actions: torch.Tensor, episode: EpisodeState,
     clip = spec.cfg.command.action_clip
     actions = actions.float().clamp(-clip, clip)
     queue = torch.cat([actions[None], episode.action_queue[:-1]])
-    applied = queue[delay, torch.arange(actions.shape[0])] if spec.delayed else actions
+    rows = torch.arange(actions.shape[0], device=actions.device)
+    applied = queue[delay, rows] if spec.delayed else actions
     base = action_base(spec, episode.motion, episode.frame)
     if spec.randomized:
         base = base + joint_offset
@@ -164,10 +165,10 @@ def rewards(spec: StepSpec, ctx: StepContext, terminated: torch.Tensor,
     """The preset's weighted terms, their sum and each tracking term's (N, G) errors."""
     n = motion.shape[0]
     prior_mask = ctx.is_synthetic.float() if spec.cfg.balance_scope == "synthetic" \
-        else torch.ones(n)
+        else torch.ones(n, device=motion.device)
     extra: dict[str, Any] = {"soft_limits": spec.soft_limits, "terminated": terminated,
              "contact_threshold": spec.cfg.observations.contact_threshold_n}
-    total = torch.zeros(n)
+    total = torch.zeros(n, device=motion.device)
     terms, errors = {}, {}
     for term in spec.terms:
         fn = REWARD_TERMS[term.name].fn

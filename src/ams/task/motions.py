@@ -7,6 +7,7 @@ interpolate.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,6 +88,17 @@ class MotionBank:
     @property
     def num_motions(self) -> int:
         return len(self.names)
+
+    def to(self, device: torch.device) -> MotionBank:
+        """Every frame tensor and per-motion table moved to ``device`` (in place)."""
+        return self.map_tensors(lambda t: t.to(device))
+
+    def map_tensors(self, fn: Callable[[torch.Tensor], torch.Tensor]) -> MotionBank:
+        """Each tensor attribute replaced by ``fn`` of it (in place)."""
+        for name, value in list(vars(self).items()):
+            if isinstance(value, torch.Tensor):
+                setattr(self, name, fn(value))
+        return self
 
     def start_frame(self, motion: torch.Tensor, uniform_bin: torch.Tensor,
                     uniform_frame: torch.Tensor, bin_probs: torch.Tensor, bin_frames: int

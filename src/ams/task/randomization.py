@@ -17,16 +17,17 @@ NUM_OBSERVED = 8  # friction, mean mass scale, torso CoM offset (3), mean kp, me
 
 class Randomizer:
     def __init__(self, cfg: RandomizationConfig, num_envs: int, num_bodies: int,
-                 num_joints: int, torso: int, seed: int):
+                 num_joints: int, torso: int, seed: int, device: torch.device | str = "cpu"):
         self.cfg = cfg
+        self.device = torch.device(device)  # where the step reads delay, offsets, summary
         self.rng = np.random.default_rng(seed)
         self.num_bodies, self.num_joints, self.torso = num_bodies, num_joints, torso
         self.params = ModelParams(
             friction_scale=np.ones(num_envs), mass_scale=np.ones((num_envs, num_bodies)),
             com_offset=np.zeros((num_envs, num_bodies, 3)),
             kp_scale=np.ones((num_envs, num_joints)), kd_scale=np.ones((num_envs, num_joints)))
-        self.joint_offset = torch.zeros(num_envs, num_joints)
-        self.delay = torch.zeros(num_envs, dtype=torch.long)
+        self.joint_offset = torch.zeros(num_envs, num_joints, device=self.device)
+        self.delay = torch.zeros(num_envs, dtype=torch.long, device=self.device)
         self.next_push = np.full(num_envs, np.inf)
         self._observed: torch.Tensor | None = None  # rebuilt only after sample()
 
@@ -46,11 +47,11 @@ class Randomizer:
         p.com_offset[env_ids] = offset
         p.kp_scale[env_ids] = rng.uniform(*cfg.kp_scale, (n, self.num_joints))
         p.kd_scale[env_ids] = rng.uniform(*cfg.kd_scale, (n, self.num_joints))
-        ids = torch.as_tensor(env_ids)
+        ids = torch.as_tensor(env_ids, device=self.device)
         self.joint_offset[ids] = torch.from_numpy(rng.uniform(
-            -cfg.joint_offset, cfg.joint_offset, (n, self.num_joints))).float()
+            -cfg.joint_offset, cfg.joint_offset, (n, self.num_joints))).float().to(self.device)
         low, high = cfg.action_delay_steps
-        self.delay[ids] = torch.from_numpy(rng.integers(low, high + 1, n))
+        self.delay[ids] = torch.from_numpy(rng.integers(low, high + 1, n)).to(self.device)
         self.next_push[env_ids] = self._push_after(n)
         return ModelParams(p.friction_scale[env_ids], p.mass_scale[env_ids],
                            p.com_offset[env_ids], p.kp_scale[env_ids], p.kd_scale[env_ids])
@@ -75,15 +76,15 @@ class Randomizer:
         return {"rng": self.rng.bit_generator.state,
                 **{f"params.{k}": torch.from_numpy(getattr(p, k).copy()) for k in
                    ("friction_scale", "mass_scale", "com_offset", "kp_scale", "kd_scale")},
-                "joint_offset": self.joint_offset.clone(), "delay": self.delay.clone(),
+                "joint_offset": self.joint_offset.cpu().clone(), "delay": self.delay.cpu().clone(),
                 "next_push": torch.from_numpy(self.next_push.copy())}
 
     def load_state_dict(self, state: dict) -> None:
         self.rng.bit_generator.state = state["rng"]
         for key in ("friction_scale", "mass_scale", "com_offset", "kp_scale", "kd_scale"):
             getattr(self.params, key)[:] = state[f"params.{key}"].numpy()
-        self.joint_offset[:] = state["joint_offset"]
-        self.delay[:] = state["delay"]
+        self.joint_offset[:] = state["joint_offset"].to(self.device)
+        self.delay[:] = state["delay"].to(self.device)
         self.next_push[:] = state["next_push"].numpy()
         self._observed = None
 
@@ -95,8 +96,8 @@ class Randomizer:
             summary = np.concatenate([
                 p.friction_scale[:, None], p.mass_scale.mean(1, keepdims=True),
                 p.com_offset[:, self.torso], p.kp_scale.mean(1, keepdims=True),
-                p.kd_scale.mean(1, keepdims=True), self.delay.numpy()[:, None],
+                p.kd_scale.mean(1, keepdims=True), self.delay.cpu().numpy()[:, None],
             ], axis=1)
-            self._observed = torch.cat([torch.from_numpy(summary).float(), self.joint_offset],
-                                       dim=1)
+            self._observed = torch.cat([torch.from_numpy(summary).float().to(self.device),
+                                        self.joint_offset], dim=1)
         return self._observed
