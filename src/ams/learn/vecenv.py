@@ -21,7 +21,7 @@ class EstimateDrift:
                  dt: float, num_envs: int, device: torch.device | str = "cpu"):
         self.columns = torch.tensor(columns, dtype=torch.long, device=device)
         self.decay = torch.exp(-dt / tau).to(device)
-        self.kick = (sigma.to(device) * torch.sqrt(1 - self.decay ** 2))
+        self.kick = sigma.to(device) * torch.sqrt(1 - self.decay ** 2)
         self.error = torch.zeros(num_envs, len(columns), device=device)
 
     def advance(self, generator: torch.Generator, restarted: torch.Tensor) -> None:

@@ -9,7 +9,6 @@ them, and each step's maths creates its tensors on the device of its inputs.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -19,25 +18,20 @@ def to_device(value: Any, device: torch.device) -> Any:
     """``value`` with every tensor in it (dicts, lists, tuples, dataclass fields) on
     ``device``; other values as they are. What changes is copied; what holds no tensor is
     returned itself."""
-    return map_tensors(value, lambda t: t.to(device))
-
-
-def map_tensors(value: Any, fn: Callable[[torch.Tensor], torch.Tensor]) -> Any:
-    """``value`` with ``fn`` applied to every tensor in it, as ``to_device`` describes."""
     if isinstance(value, torch.Tensor):
-        return fn(value)
+        return value.to(device)
     if isinstance(value, dict):
-        moved = {k: map_tensors(v, fn) for k, v in value.items()}
+        moved = {k: to_device(v, device) for k, v in value.items()}
         return value if all(moved[k] is value[k] for k in value) else moved
     if isinstance(value, (list, tuple)) and not hasattr(value, "_fields"):
-        items = [map_tensors(v, fn) for v in value]
+        items = [to_device(v, device) for v in value]
         same = all(a is b for a, b in zip(items, value, strict=True))
         return value if same else type(value)(items)
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         changes = {}
         for f in dataclasses.fields(value):
             old = getattr(value, f.name)
-            new = map_tensors(old, fn)
+            new = to_device(old, device)
             if new is not old and f.init:
                 changes[f.name] = new
         return dataclasses.replace(value, **changes) if changes else value

@@ -171,8 +171,8 @@ class TrackingEnv:
 
     def _start(self, ids: torch.Tensor, motion: torch.Tensor, frame: torch.Tensor
                ) -> torch.Tensor:
-        """Put the ``ids`` environments on rows ``ids`` of (motion, frame) (N,)."""
-        ids = torch.as_tensor(ids, device=self.device)
+        """Put the ``ids`` environments (on the env's device) on rows ``ids`` of
+        (motion, frame) (N,)."""
         fresh = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         fresh[ids] = True
         uniform = torch.rand(self.num_envs, 2 + self.num_actions, generator=self.generator,

@@ -7,7 +7,6 @@ interpolate.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,13 +90,9 @@ class MotionBank:
 
     def to(self, device: torch.device) -> MotionBank:
         """Every frame tensor and per-motion table moved to ``device`` (in place)."""
-        return self.map_tensors(lambda t: t.to(device))
-
-    def map_tensors(self, fn: Callable[[torch.Tensor], torch.Tensor]) -> MotionBank:
-        """Each tensor attribute replaced by ``fn`` of it (in place)."""
         for name, value in list(vars(self).items()):
             if isinstance(value, torch.Tensor):
-                setattr(self, name, fn(value))
+                setattr(self, name, value.to(device))
         return self
 
     def start_frame(self, motion: torch.Tensor, uniform_bin: torch.Tensor,
