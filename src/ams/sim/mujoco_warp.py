@@ -26,6 +26,7 @@ import torch
 from ams.robot import Robot
 from ams.robot.model import DECIMATION
 from ams.sim.backend import ModelParams, SimState
+from ams.task.rotations import quat_to_matrix
 
 # The model fields a domain randomiser changes, batched one row per world when asked for.
 RANDOMISED_FIELDS = ("geom_friction", "body_mass", "body_ipos", "actuator_gainprm",
@@ -85,8 +86,9 @@ class MujocoWarpBackend:
         self._xfrc = view(d.xfrc_applied)
         self._cfrc = view(d.cfrc_ext)
         # The task's buffers: Warp's arrays themselves, updated in place by every step.
+        # Orientations as quaternions: mujoco-warp 4.1 keeps no body matrices (xmat).
         self.raw: tuple[torch.Tensor, ...] = (
-            self._qpos, self._qvel, view(d.xpos), view(d.xmat), view(d.cvel),
+            self._qpos, self._qvel, view(d.xpos), view(d.xquat), view(d.cvel),
             view(d.subtree_com), self._cfrc)
         self._base = {f: view(getattr(self.m, f)).clone() for f in RANDOMISED_FIELDS}
         self._period_graph: Any = None
@@ -219,7 +221,7 @@ class MujocoWarpBackend:
 
     # -- exact resume ----------------------------------------------------------------------
     _STATE_FIELDS = ("time", "qpos", "qvel", "act", "qacc_warmstart", "ctrl", "qfrc_applied",
-                     "xfrc_applied", "xpos", "xmat", "cvel", "subtree_com", "cfrc_ext")
+                     "xfrc_applied", "xpos", "xquat", "cvel", "subtree_com", "cfrc_ext")
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         """The integration state (with the solver's warm start) and the task-facing arrays:
@@ -246,7 +248,7 @@ class MujocoWarpBackend:
 
     def state_from(self, raw: tuple[torch.Tensor, ...]) -> SimState:
         """The task's view of Warp's arrays (world body dropped), torch maths only."""
-        qpos, qvel, xpos, xmat, cvel, subtree_com, cfrc = raw
+        qpos, qvel, xpos, xquat, cvel, subtree_com, cfrc = raw
         pos, com = xpos[:, 1:], subtree_com[:, 1]
         ang = cvel[:, 1:, :3]
         lin = cvel[:, 1:, 3:] + torch.cross(ang, pos - com[:, None], dim=-1)
@@ -256,7 +258,7 @@ class MujocoWarpBackend:
             joint_pos=qpos[:, self._joint_qpos.to(qpos.device)],
             joint_vel=qvel[:, self._joint_qvel.to(qvel.device)],
             body_pos_w=pos,
-            body_rot_w=xmat[:, 1:].reshape(xmat.shape[0], -1, 3, 3),
+            body_rot_w=quat_to_matrix(xquat[:, 1:]),
             body_lin_vel_w=lin,
             body_ang_vel_w=ang,
             com_w=com,
