@@ -117,3 +117,40 @@ def test_ams_motion_mirror_adds_the_mirrored_twins(g1_23: Robot, tmp_path) -> No
     twin = lib.load("lopsided_mirrored")
     np.testing.assert_allclose(twin.root_pos[:, 1], -lib.load("lopsided").root_pos[:, 1])
     assert run_ams("motion", "check", tmp_path / "lib").returncode == 0
+
+
+def test_the_lean_mirror_loss_equals_rsl_rls(g1_23: Robot) -> None:
+    """MirrorLoss skips the graph of the target half: its loss and the actor's gradient
+    must be rsl-rl's own for the same minibatch."""
+    from types import SimpleNamespace
+
+    from rsl_rl.extensions import Symmetry
+    from tensordict import TensorDict
+
+    from ams.learn.config import PpoConfig
+    from ams.learn.models import build_model, model_spec
+    from ams.learn.symmetry import MirrorLoss
+
+    class Env:
+        mirror = TaskMirror(g1_23, ["pelvis", "left_knee_link", "right_knee_link"], 1, 1)
+
+    size = len(Env.mirror.groups["teacher"][0])
+    torch.manual_seed(0)
+    obs = TensorDict({"teacher": torch.randn(16, size)}, batch_size=[16])
+    actor = build_model(model_spec(PpoConfig(hidden_dims=(32, 32)), stochastic=True), obs,
+                        {"actor": ["teacher"]}, "actor", g1_23.num_dof)
+    actor.update_normalization(obs)  # a fitted normaliser, as in any update after the first
+    results = []
+    for kind in (Symmetry, MirrorLoss):
+        actor.zero_grad()
+        loss = kind(Env(), augment, use_mirror_loss=True, mirror_loss_coeff=1.0).compute_loss(
+            actor, SimpleNamespace(observations=obs.clone()), 16)
+        loss.backward()
+        results.append((loss.detach(), [p.grad.clone() for p in actor.parameters()
+                                        if p.grad is not None]))
+    (rsl_loss, rsl_grads), (lean_loss, lean_grads) = results
+    assert rsl_loss > 0  # an untrained policy is not symmetric
+    torch.testing.assert_close(lean_loss, rsl_loss)
+    assert len(lean_grads) == len(rsl_grads) > 0
+    for lean, rsl in zip(lean_grads, rsl_grads, strict=True):
+        torch.testing.assert_close(lean, rsl, rtol=1e-4, atol=1e-6)

@@ -63,13 +63,16 @@ def bench_train_command(
     mixed_precision: Annotated[bool | None, typer.Option(
         "--mixed-precision/--no-mixed-precision",
         help="The PPO update in bfloat16 or float32 (default: the laptop budget's).")] = None,
+    settings: Annotated[list[str] | None, typer.Option(
+        "--set", help="KEY=VALUE on top of the laptop budget, as `ams train --set` "
+        "(e.g. ppo.symmetry=loss, ppo.num_learning_epochs=3).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """End-to-end training env-steps/s (collection + update) against bare physics."""
     from ams.learn.bench import bench_train
 
     result = bench_train(motions, num_envs, rounds, warmup, compile_task=compile_task,
-                         mixed_precision=mixed_precision)
+                         mixed_precision=mixed_precision, settings=settings)
     if as_json:
         print(json.dumps(result))
         return

@@ -32,15 +32,17 @@ PHASES = ("physics", "task", "policy", "update")
 
 def bench_train(motions: Path | None = None, num_envs: int | None = None, rounds: int = 10,
                 warmup: int = 3, robot_name: str = DEFAULT_ROBOT, compile_task: bool = True,
-                mixed_precision: bool | None = None) -> dict:
+                mixed_precision: bool | None = None,
+                settings: list[str] | None = None) -> dict:
     """Time ``rounds`` training iterations of the laptop budget after ``warmup`` ones (the
     compile and the first rollouts), each beside a bare-physics round of as many steps.
     ``motions``: a library whose train split is used; default a standing clip.
-    ``mixed_precision``: the update in bfloat16 or float32 (default: the budget's)."""
+    ``mixed_precision``: the update in bfloat16 or float32 (default: the budget's);
+    ``settings``: ``KEY=VALUE`` overrides, as ``ams train --set``."""
     torch.set_num_threads(1)  # as `ams train`: MuJoCo's threads own the cores
     overrides: dict[str, Any] = {"eval_interval": 0, "time_limit_min": None,
                                  "num_envs": num_envs}
-    cfg = train_config("ams", "laptop", compile=compile_task, **overrides)
+    cfg = train_config("ams", "laptop", compile=compile_task, settings=settings, **overrides)
     if mixed_precision is not None:
         cfg.ppo = dataclasses.replace(cfg.ppo, mixed_precision=mixed_precision)
     robot = load_robot(robot_name)
@@ -73,6 +75,7 @@ def bench_train(motions: Path | None = None, num_envs: int | None = None, rounds
         "robot": robot_name, "motions": str(motions) if motions else "standing",
         "num_envs": cfg.num_envs, "threads": backend.threads, "steps_per_env": steps,
         "epochs": cfg.ppo.num_learning_epochs, "mini_batches": cfg.ppo.num_mini_batches,
+        "symmetry": cfg.ppo.symmetry,
         "rounds": rounds, "compiled": compile_task,
         "mixed_precision": cfg.ppo.mixed_precision,
         "train_env_steps_per_s": round(samples / total, 1),

@@ -35,6 +35,7 @@ from ams.learn.policy_average import AVERAGE_KEY, PolicyAverage
 from ams.learn.reward_shaping import ErrorTable, update_sigma
 from ams.learn.rundir import RunDir
 from ams.learn.start_bins import StartBins
+from ams.learn.symmetry import use_lean_mirror_loss
 from ams.learn.vecenv import RslEnv
 from ams.motion.clip import Clip
 from ams.motion.library import Library
@@ -134,8 +135,10 @@ class Trainer:
         self.sampling_from_evaluation = False  # set by train(), which knows its evaluator
 
     def build_algorithm(self):
-        return PPO.construct_algorithm(self.venv.get_observations(), self.venv,
-                                       ppo_cfg(self.cfg, self.ranks), str(self.env.device))
+        algorithm = PPO.construct_algorithm(self.venv.get_observations(), self.venv,
+                                            ppo_cfg(self.cfg, self.ranks), str(self.env.device))
+        use_lean_mirror_loss(algorithm)
+        return algorithm
 
     # -- state ---------------------------------------------------------------------------
     def state_dict(self) -> dict:
