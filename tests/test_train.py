@@ -285,6 +285,17 @@ def test_the_logged_frame_zero_curve_is_what_ams_eval_reports(library, tmp_path)
     assert 0.0 < row["Eval/frames_tracked_pct"] <= 100.0
 
 
+def test_the_final_policy_is_evaluated_off_the_interval(library, tmp_path):
+    """A run whose end falls between two evaluations still scores its last policy."""
+    from ams.evaluate.curve import FrameZeroEvaluator
+
+    trainer = session.new_teacher("ams", library, tmp_path / "run", **_teacher(
+        max_iterations=3, eval_interval=2))
+    trainer.train(evaluate=FrameZeroEvaluator(trainer.cfg.task, trainer.clips))
+    rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").open()]
+    assert [r["iteration"] for r in rows if "Eval/success_pct" in r] == [2, 3]
+
+
 def test_adaptive_sampling_follows_the_frame_zero_evaluation(g1_23, tmp_path):
     """The paper judges motions by evaluation: a clip that falls from frame 0 gains
     probability over one tracked to its end, whatever the training episodes say."""

@@ -416,15 +416,25 @@ class Trainer:
         limit_s = cfg.time_limit_min * 60 if cfg.time_limit_min else None
         reason = "max_iterations"
         last_save = time.monotonic()
+        iteration_s = eval_s = 0.0  # the last ones' durations, to foresee the last iteration
         try:
             while self.iteration < cfg.max_iterations:
                 trained = clock()
                 if any_rank(bool(limit_s and trained > limit_s)):
                     reason = "time_limit"  # every rank stops at the same iteration
                     break
+                # The run's final policy, the most trained, is evaluated too: after the
+                # last of max_iterations, or after the one the time limit will end on.
+                last = self.iteration + 1 >= cfg.max_iterations or any_rank(
+                    bool(limit_s and trained + iteration_s + eval_s > limit_s))
+                began = time.monotonic()
                 logs = self.iterate()
-                if evaluate and cfg.eval_interval and self.iteration % cfg.eval_interval == 0:
+                iteration_s = time.monotonic() - began
+                if evaluate and cfg.eval_interval and (
+                        self.iteration % cfg.eval_interval == 0 or last):
+                    began = time.monotonic()
                     result = evaluate(self.eval_policy())
+                    eval_s = time.monotonic() - began
                     logs.update(result.logs)
                     self._keep_if_best(logs)
                     if self.sampling_from_evaluation:
