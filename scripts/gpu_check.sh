@@ -8,9 +8,10 @@ out=${OUT:-/tmp/gpu-out}; mkdir -p "$out"
 minutes=${TRAIN_MINUTES:-5}
 exec > >(tee "$out/log.txt") 2>&1
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
-cat .gpu/warp/part-* > "/tmp/$(cat .gpu/rest/warp_wheel_name)" || exit 1
+warp_wheel="/tmp/$(cat .gpu/rest/warp_wheel_name)"
+cat .gpu/warp/part-* > "$warp_wheel" || exit 1
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site \
-  .gpu/rest/wheels/*.whl "/tmp/$(cat .gpu/rest/warp_wheel_name)" || exit 1
+  .gpu/rest/wheels/*.whl "$warp_wheel" || exit 1
 mkdir -p /tmp/ams-cache && tar -C /tmp/ams-cache -xzf .gpu/rest/assets.tar.gz
 export PYTHONPATH=/tmp/site:$PWD/src AMS_CACHE=/tmp/ams-cache PYTHONUNBUFFERED=1
 python3 -c "import torch, mujoco, warp, mujoco_warp; print('torch', torch.__version__,

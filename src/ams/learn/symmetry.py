@@ -4,8 +4,8 @@ rsl-rl's ``Symmetry.compute_loss`` runs the actor, with a graph, on each minibat
 mirror image stacked, then compares the mirrored half's actions with the mirror of the
 original half's, detached. Only the mirrored half carries a gradient, so here the target
 comes from a forward pass without a graph and only the mirrored observations (of the groups
-the actor reads) go through the actor with one: the update of `--symmetry loss` cost 0.85 s
-against 0.49 s without the loss on the milestone library (README, M60sl).
+the actor reads) go through the actor with one (README, `ams bench train`: the update's
+cost of the loss).
 """
 
 from __future__ import annotations

@@ -427,9 +427,8 @@ class Trainer:
                 # last of max_iterations, or after the one the time limit will end on.
                 last = self.iteration + 1 >= cfg.max_iterations or any_rank(
                     bool(limit_s and trained + iteration_s + eval_s > limit_s))
-                began = time.monotonic()
                 logs = self.iterate()
-                iteration_s = time.monotonic() - began
+                iteration_s = logs["Perf/iteration_s"]
                 if evaluate and cfg.eval_interval and (
                         self.iteration % cfg.eval_interval == 0 or last):
                     began = time.monotonic()
