@@ -164,3 +164,34 @@ def test_ablate_trains_evaluates_and_tabulates_each_row(tmp_path, g1_23):
     run_ablation(lib.root, tmp_path / "ablate", max_iterations=1, presets=["ams"], num_envs=4)
     assert (tmp_path / "ablate" / "runs" / "ams" / "eval" / "metrics.json").stat().st_mtime \
         == before
+
+
+def test_the_training_evaluation_stops_after_failures_with_the_same_metrics(g1_23):
+    """The loop's frame-0 evaluation stops once every clip has ended or failed (and its
+    cause can be judged): every metric is what the full rollout gives."""
+    import torch
+
+    from ams.evaluate.rollout import run_rollouts
+    from ams.learn.config import train_config
+    from ams.task.motions import standing_reference
+
+    # Held by the reference's PD targets, the robot stands ~1.3 s: the 1-s clip is tracked
+    # to its end, the two others are kicked over early.
+    clips = [standing_reference(g1_23, s) for s in (1.0, 4.0, 6.0)]
+    for i, clip in enumerate(clips):
+        clip.name = f"clip{i}"
+    kick = torch.tensor([0.0, 1.0, 1.0])[:, None]
+
+    def make_policy(obs, n):
+        signs = torch.sign(torch.randn(3, n, generator=torch.Generator().manual_seed(0)))
+        return lambda o: kick * signs
+
+    task = train_config().task
+    full = run_rollouts(task, clips, ["train"] * 3, make_policy)
+    short = run_rollouts(task, clips, ["train"] * 3, make_policy, stop_after_failure=True)
+    for a, b in zip(full, short, strict=True):
+        assert b.clip_frames == len(a.body_pos) == a.clip_frames
+        assert evaluate_rollout(a) == evaluate_rollout(b)
+    assert [evaluate_rollout(r).success for r in full] == [True, False, False]
+    assert len(short[0].body_pos) == short[0].clip_frames  # the tracked clip is whole
+    assert len(short[2].body_pos) < len(full[2].body_pos)  # the longest stopped early

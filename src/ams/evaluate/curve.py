@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ams.evaluate.metrics import aggregate, evaluate_rollout
+from ams.evaluate.metrics import Rollout, aggregate, evaluate_rollout
 from ams.evaluate.rollout import run_rollouts
 from ams.motion.clip import Clip
 from ams.task.config import TaskConfig
@@ -40,24 +40,29 @@ class FrameZeroEvaluator:
 
     def __init__(self, task: TaskConfig, clips: list[Clip]):
         # Eager maths (run_rollouts' default runtime): a compile per evaluation would cost
-        # more than the rollouts.
+        # more than the rollouts. Each rollout stops soon after its clip fails: what this
+        # evaluator reports is decided by then.
         self.task = task
         self.clips = clips
 
     def __call__(self, act: ActFn) -> FrameZeroResult:
         rollouts = run_rollouts(self.task, self.clips, ["train"] * len(self.clips),
-                                lambda obs, n: act)
+                                lambda obs, n: act, stop_after_failure=True)
         results = [evaluate_rollout(r) for r in rollouts]
         total = aggregate(results)
-        possible = sum(len(r.body_pos) for r in rollouts)
+        possible = sum(_clip_frames(r) for r in rollouts)
         logs = {"Eval/success_pct": total["success_pct"],
                 "Eval/g_mpjpe_mm": total["g_mpjpe_mm"],
                 "Eval/frames_tracked_pct": 100.0 * sum(r.frames for r in results) / possible}
         for rollout, result in zip(rollouts, results, strict=True):
             logs[f"EvalMotion/{result.name}_tracked_pct"] = (
-                100.0 * result.frames / max(len(rollout.body_pos), 1))
+                100.0 * result.frames / max(_clip_frames(rollout), 1))
         return FrameZeroResult(
             logs=logs, names=[r.name for r in results],
             failed=torch.tensor([not r.success for r in results]),
             mean_error_m=torch.tensor([r.g_mpjpe_mm / 1000 for r in results]),
             max_error_m=torch.tensor([r.max_deviation_m for r in results]))
+
+
+def _clip_frames(rollout: Rollout) -> int:
+    return len(rollout.body_pos) if rollout.clip_frames is None else rollout.clip_frames

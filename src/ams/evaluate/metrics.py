@@ -42,6 +42,9 @@ class Rollout:
     foot_vel: np.ndarray  # (T, 2, 3)
     qpos: np.ndarray | None = None  # (T, nq) the robot's MuJoCo state, for `ams view`
     fps: float = 50.0  # frames per second of the arrays (the clip's)
+    # The clip's frames to compare; the arrays are shorter when the rollout stopped after
+    # its failure (evaluate/rollout.py's stop_after_failure). None: as long as the arrays.
+    clip_frames: int | None = None
 
 
 @dataclass

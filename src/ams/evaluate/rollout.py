@@ -2,7 +2,11 @@
 
 Training terminations are off (only the paper's failure rule judges a rollout, afterwards),
 reset noise is off, and randomisation only with ``randomize``. Motions run in parallel,
-one environment each, in batches.
+one environment each, in batches. ``ams eval`` plays every clip to its end, so the frames
+after a failure are there to look at; the training loop's evaluation stops a batch once
+each clip has ended or failed long enough ago for the failure's cause to be judged, which
+changes none of the metrics (tests/test_metrics.py) and, while clips still fail, saves most
+of the evaluation's time.
 """
 
 from __future__ import annotations
@@ -13,10 +17,10 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from ams.evaluate.metrics import Rollout
+from ams.evaluate.metrics import FALL_WINDOW_S, Rollout
 from ams.motion.clip import Clip
 from ams.robot import load_robot
-from ams.task.config import Runtime, TaskConfig, TerminationConfig
+from ams.task.config import FAILURE_DEVIATION_M, Runtime, TaskConfig, TerminationConfig
 from ams.task.env import TrackingEnv
 
 
@@ -34,9 +38,12 @@ def evaluation_task(task: TaskConfig, randomize: bool) -> TaskConfig:
 
 def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
                  make_policy: Callable[[dict, int], Callable], randomize: bool = False,
-                 batch: int = 32, seed: int = 0, runtime: Runtime | None = None
-                 ) -> list[Rollout]:
-    """One rollout per clip; ``make_policy(example_obs, num_actions)`` builds the policy."""
+                 batch: int = 32, seed: int = 0, runtime: Runtime | None = None,
+                 stop_after_failure: bool = False) -> list[Rollout]:
+    """One rollout per clip; ``make_policy(example_obs, num_actions)`` builds the policy.
+    ``stop_after_failure``: a rollout's arrays may end FALL_WINDOW_S after its failure
+    frame instead of at the clip's end (module docstring); ``Rollout.clip_frames`` keeps
+    the clip's length."""
     robot = load_robot(task.robot)
     cfg = evaluation_task(task, randomize)
     rollouts: list[Rollout] = []
@@ -44,17 +51,29 @@ def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
     for start in range(0, len(clips), batch):
         group = clips[start:start + batch]
         env = TrackingEnv(cfg, robot, group, len(group), seed=seed, runtime=runtime)
-        env.keep_context = True
+        env.keep_context, env.score = True, False
         ids = torch.arange(len(group))
         obs = env.reset_to(ids, ids, torch.zeros_like(ids))
         policy = policy or make_policy(obs, env.num_actions)
         lengths = env.bank.lengths.cpu()
+        clip_frames = (lengths - 1).numpy()  # steps 1..T-1 are compared with frames 1..T-1
+        # The frames each rollout needs: all of them until it fails, then the failure
+        # frame and the window its cause is judged on (metrics._failure_cause).
+        needed, failed = clip_frames.copy(), np.zeros(len(group), dtype=bool)
+        linger = np.array([max(1, round(FALL_WINDOW_S * c.fps)) for c in group])
         records: dict[str, list] = {k: [] for k in ("pos", "ref", "c", "rc", "v", "q")}
-        for _ in range(int(lengths.max()) - 1):
+        for step in range(int(clip_frames.max())):
+            if stop_after_failure and step >= needed.max():
+                break
             obs, _, _, info = env.step(policy(obs))
             ctx = info.context
-            records["pos"].append(ctx.body_pos.cpu().numpy().copy())
-            records["ref"].append(ctx.ref.body_pos_w.cpu().numpy().copy())
+            pos, ref = ctx.body_pos.cpu().numpy().copy(), ctx.ref.body_pos_w.cpu().numpy().copy()
+            deviation = np.linalg.norm(pos - ref, axis=-1).mean(axis=1)
+            first = (deviation > FAILURE_DEVIATION_M) & ~failed & (step < clip_frames)
+            needed[first] = np.minimum(step + linger[first] + 1, clip_frames[first])
+            failed |= first
+            records["pos"].append(pos)
+            records["ref"].append(ref)
             records["c"].append(ctx.foot_contact.cpu().numpy().copy())
             records["rc"].append(ctx.ref.contacts.cpu().numpy().copy())
             records["v"].append(ctx.foot_vel.cpu().numpy().copy())
@@ -62,11 +81,11 @@ def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
         env.close()
         stacked = {k: np.stack(v, axis=1) for k, v in records.items()}  # (N, T, ...)
         for i, clip in enumerate(group):
-            frames = int(lengths[i]) - 1  # steps 1..T-1 are compared with frames 1..T-1
+            frames = min(int(clip_frames[i]), len(records["pos"]))
             rollouts.append(Rollout(
                 name=clip.name, source=clip.source, split=splits[start + i],
                 body_pos=stacked["pos"][i, :frames], ref_body_pos=stacked["ref"][i, :frames],
                 contacts=stacked["c"][i, :frames], ref_contacts=stacked["rc"][i, :frames],
                 foot_vel=stacked["v"][i, :frames], qpos=stacked["q"][i, :frames],
-                fps=clip.fps))
+                fps=clip.fps, clip_frames=int(clip_frames[i])))
     return rollouts

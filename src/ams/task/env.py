@@ -100,6 +100,9 @@ class TrackingEnv:
         # Put each step's StepContext (pre-reset state) in ``info.context``: evaluation
         # reads it; training does not need it.
         self.keep_context = False
+        # Compute the rewards (training); evaluation judges by the failure rule alone and
+        # turns this off (with keep_context), its rewards and terms then zero and empty.
+        self.score = True
         # Seconds spent inside the physics (backend.step), summed; the trainer reads and
         # resets it each iteration to split its time between physics, task maths and policy.
         self.physics_s = 0.0
@@ -219,7 +222,7 @@ class TrackingEnv:
         draws = torch.rand(self.num_envs, 4 + self.num_actions, generator=self.generator,
                            device=self.device)
         out = self._evaluate(self.spec, self.backend.raw, self.episode, adaptive, proposal,
-                             draws, self.keep_context)
+                             draws, self.keep_context, self.score)
         # A new StepInfo each step: one handed out earlier keeps describing its own step.
         info = self.info = StepInfo(
             terms=out.terms, errors=out.errors, terminations=out.rules, time_outs=out.time_out,
@@ -235,6 +238,13 @@ class TrackingEnv:
                     int(steps), int(end)))
             self._reset_simulation(done_ids.cpu().numpy(), out.restart.qpos,
                                    out.restart.qvel)
+        if out.context is not None and not len(done_ids):
+            # Nothing was reset, so the step's context is the state to observe: reuse it
+            # rather than build it again (evaluation, which keeps the context).
+            observed = kernels.observations(self.spec, out.context, self.episode, out.dones,
+                                            self.randomizer.observed())
+            self.episode.history = observed.history
+            return observed.observations, out.rewards, out.dones, info
         return self._observe(out.dones), out.rewards, out.dones, info
 
     def take_finished(self) -> list[EpisodeRecord]:

@@ -215,14 +215,16 @@ def observations(spec: StepSpec, ctx: StepContext, episode: EpisodeState,
 
 def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], episode: EpisodeState,
              adaptive: AdaptiveState, proposal: torch.Tensor, draws: torch.Tensor,
-             keep_context: bool = False) -> Evaluation:
+             keep_context: bool = False, score: bool = True) -> Evaluation:
     """One step after the physics, ``episode`` being the state it started from: context,
     terminations, timeouts, rewards, the finished episodes' statistics, and the restart of
     the finished environments (reference state initialisation on motion ``proposal`` at a
     frame drawn by the adaptive start bins, from ``draws`` (N, 4 + J) uniform in [0, 1)).
     Every row is computed at fixed shapes; the caller resets the done rows in the
     simulator. Observations come after that (`observe`): with ~1 s episodes most steps
-    reset some environment, and observing before the resets would be done twice."""
+    reset some environment, and observing before the resets would be done twice. Without
+    ``score`` (evaluation, which judges by the failure rule alone) the rewards are skipped:
+    they are a fifth of an evaluation step's time."""
     frame, episode_step = episode.frame + 1, episode.episode_step + 1
     motion = episode.motion
     ctx = context(spec, raw, replace(episode, frame=frame))
@@ -231,7 +233,8 @@ def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], episode: EpisodeStat
     terminated = torch.stack(list(rules.values())).any(0)
     time_out = (frame >= spec.bank.lengths[motion] - 1) | (episode_step >= spec.max_episode_steps)
     dones = terminated | time_out
-    scored = rewards(spec, ctx, terminated, adaptive.sigma, motion)
+    scored = rewards(spec, ctx, terminated, adaptive.sigma, motion) if score else \
+        Rewards(total=torch.zeros_like(time_out, dtype=torch.float32), terms={}, errors={})
     advanced = replace(episode, frame=frame, episode_step=episode_step,
                        error_sum=episode.error_sum + ctx.body_deviation,
                        error_max=torch.maximum(episode.error_max, ctx.body_deviation))
@@ -244,7 +247,8 @@ def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], episode: EpisodeStat
         context=ctx if keep_context else None, rewards=scored.total, terms=scored.terms,
         errors=scored.errors, rules=rules, terminated=terminated,
         time_out=time_out & ~terminated, dones=dones,
-        term_means=torch.stack([value.mean() for value in scored.terms.values()]),
+        term_means=torch.stack([value.mean() for value in scored.terms.values()])
+        if scored.terms else scored.total.new_zeros(0),
         errors_packed=torch.cat([*scored.errors.values(),
                                  scored.total.new_zeros(scored.total.shape[0], 0)], dim=1),
         finished=finished, restart=restarted)
