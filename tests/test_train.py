@@ -294,6 +294,15 @@ def test_the_final_policy_is_evaluated_off_the_interval(library, tmp_path):
     trainer.train(evaluate=FrameZeroEvaluator(trainer.cfg.task, trainer.clips))
     rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").open()]
     assert [r["iteration"] for r in rows if "Eval/success_pct" in r] == [2, 3]
+    # Under a time limit, the iteration foreseen as the last is evaluated and ends the run
+    # (the wall clock decides whether it is foreseen at all, so only this is certain).
+    timed = session.new_teacher("ams", library, tmp_path / "timed", **_teacher(
+        max_iterations=10_000, time_limit_min=0.05, eval_interval=1000))
+    assert timed.train(evaluate=FrameZeroEvaluator(timed.cfg.task, timed.clips)) \
+        == "time_limit"
+    rows = [json.loads(line) for line in (tmp_path / "timed" / "metrics.jsonl").open()]
+    scored = [r["iteration"] for r in rows if "Eval/success_pct" in r]
+    assert scored in ([], [rows[-1]["iteration"]])
 
 
 def test_adaptive_sampling_follows_the_frame_zero_evaluation(g1_23, tmp_path):

@@ -425,12 +425,14 @@ class Trainer:
                     break
                 # The run's final policy, the most trained, is evaluated too: after the
                 # last of max_iterations, or after the one the time limit will end on.
-                last = self.iteration + 1 >= cfg.max_iterations or any_rank(
-                    bool(limit_s and trained + iteration_s + eval_s > limit_s))
+                ends_in_time = any_rank(bool(limit_s and trained + iteration_s + eval_s
+                                             > limit_s))
+                last = self.iteration + 1 >= cfg.max_iterations or ends_in_time
                 logs = self.iterate()
                 iteration_s = logs["Perf/iteration_s"]
-                if evaluate and cfg.eval_interval and (
-                        self.iteration % cfg.eval_interval == 0 or last):
+                evaluated = bool(evaluate and cfg.eval_interval and (
+                    self.iteration % cfg.eval_interval == 0 or last))
+                if evaluate and evaluated:
                     began = time.monotonic()
                     result = evaluate(self.eval_policy())
                     eval_s = time.monotonic() - began
@@ -449,6 +451,11 @@ class Trainer:
                         time.monotonic() - last_save > 60 * cfg.save_interval_min):
                     self.save()
                     last_save = time.monotonic()
+                if ends_in_time and evaluated:
+                    # Its final policy is scored and another iteration with its evaluation
+                    # would not fit: stop here, not one unscored iteration later.
+                    reason = "time_limit"
+                    break
         except KeyboardInterrupt:
             reason = "interrupted"
         finally:
