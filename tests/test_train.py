@@ -283,6 +283,7 @@ def test_the_logged_frame_zero_curve_is_what_ams_eval_reports(library, tmp_path)
     assert row["Eval/g_mpjpe_mm"] == pytest.approx(summary["groups"]["all"]["g_mpjpe_mm"],
                                                    rel=1e-6)
     assert 0.0 < row["Eval/frames_tracked_pct"] <= 100.0
+    assert row["Perf/eval_s"] > 0.0  # its cost, beside the iteration's
 
 
 def test_the_final_policy_is_evaluated_off_the_interval(library, tmp_path):

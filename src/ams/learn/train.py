@@ -437,6 +437,7 @@ class Trainer:
                     result = evaluate(self.eval_policy())
                     eval_s = time.monotonic() - began
                     logs.update(result.logs)
+                    logs["Perf/eval_s"] = eval_s  # outside Perf/iteration_s
                     self._keep_if_best(logs)
                     if self.sampling_from_evaluation:
                         self._resample_from(result)
