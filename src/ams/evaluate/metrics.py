@@ -68,8 +68,13 @@ class RolloutMetrics:
     contact_samples: int = 0
 
 
+def body_errors(body_pos: np.ndarray, ref_body_pos: np.ndarray) -> np.ndarray:
+    """(..., B) each body's distance to its reference; the failure rule reads their mean."""
+    return np.linalg.norm(body_pos - ref_body_pos, axis=-1)
+
+
 def evaluate_rollout(r: Rollout, threshold: float = FAILURE_DEVIATION_M) -> RolloutMetrics:
-    error = np.linalg.norm(r.body_pos - r.ref_body_pos, axis=-1)  # (T, B)
+    error = body_errors(r.body_pos, r.ref_body_pos)  # (T, B)
     deviation = error.mean(axis=1)
     over = np.flatnonzero(deviation > threshold)
     success = len(over) == 0

@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from ams.evaluate.metrics import FALL_WINDOW_S, Rollout
+from ams.evaluate.metrics import FALL_WINDOW_S, Rollout, body_errors
 from ams.motion.clip import Clip
 from ams.robot import load_robot
 from ams.task.config import FAILURE_DEVIATION_M, Runtime, TaskConfig, TerminationConfig
@@ -68,7 +68,7 @@ def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
             obs, _, _, info = env.step(policy(obs))
             ctx = info.context
             pos, ref = ctx.body_pos.cpu().numpy().copy(), ctx.ref.body_pos_w.cpu().numpy().copy()
-            deviation = np.linalg.norm(pos - ref, axis=-1).mean(axis=1)
+            deviation = body_errors(pos, ref).mean(axis=1)  # as evaluate_rollout judges it
             first = (deviation > FAILURE_DEVIATION_M) & ~failed & (step < clip_frames)
             needed[first] = np.minimum(step + linger[first] + 1, clip_frames[first])
             failed |= first

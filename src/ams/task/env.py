@@ -238,24 +238,23 @@ class TrackingEnv:
                     int(steps), int(end)))
             self._reset_simulation(done_ids.cpu().numpy(), out.restart.qpos,
                                    out.restart.qvel)
-        if out.context is not None and not len(done_ids):
-            # Nothing was reset, so the step's context is the state to observe: reuse it
-            # rather than build it again (evaluation, which keeps the context).
-            observed = kernels.observations(self.spec, out.context, self.episode, out.dones,
-                                            self.randomizer.observed())
-            self.episode.history = observed.history
-            return observed.observations, out.rewards, out.dones, info
-        return self._observe(out.dones), out.rewards, out.dones, info
+        # Nothing reset: the step's context (kept for evaluation) is the state to observe.
+        unchanged = out.context if not len(done_ids) else None
+        return self._observe(out.dones, unchanged), out.rewards, out.dones, info
 
     def take_finished(self) -> list[EpisodeRecord]:
         """The episodes finished since the last call (for adaptive learning and logs)."""
         finished, self.episode_records = self.episode_records, []
         return finished
 
-    def _observe(self, fresh: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Observations of the current state after the ``fresh`` environments were reset."""
+    def _observe(self, fresh: torch.Tensor, ctx: StepContext | None = None
+                 ) -> dict[str, torch.Tensor]:
+        """Observations of the current state after the ``fresh`` environments were reset;
+        ``ctx``: that state's context when the caller already has it (not built again)."""
+        randomization = self.randomizer.observed()
         observed = self._observe_kernel(self.spec, self.backend.raw, self.episode, fresh,
-                                        self.randomizer.observed())
+                                        randomization) if ctx is None else \
+            kernels.observations(self.spec, ctx, self.episode, fresh, randomization)
         self.episode.history = observed.history
         return observed.observations
 
