@@ -76,6 +76,63 @@ def test_the_state_machine_moves_runs_and_drops_to_damping_on_faults(runs, g1_23
     assert tilted.phase == Phase.DAMPING and tilted.events.fault.startswith("tilt")
 
 
+def _squat_clip(robot):
+    """Half a second of a squat with an arm held forward, feet flat on the floor: a first
+    pose lower than the keyframe's, whose arm sags under gravity at the policy's gains."""
+    import mujoco
+
+    from ams.motion.clip import clip_from_joints
+    from ams.robot.floor import collision_geoms
+    from ams.synth.sampling import lowest_point_z
+
+    joints = robot.default_joint_pos.copy()
+    for side in ("left", "right"):
+        for name, q in (("hip_pitch", -0.4), ("knee", 0.9), ("ankle_pitch", -0.5)):
+            joints[robot.joint_names.index(f"{side}_{name}_joint")] = q
+    joints[robot.joint_names.index("right_shoulder_pitch_joint")] = 0.6
+    model = robot.model
+    data = mujoco.MjData(model)
+    data.qpos[:3], data.qpos[3:7] = robot.default_root_pos, [1.0, 0.0, 0.0, 0.0]
+    data.qpos[robot.qpos_adr] = joints
+    mujoco.mj_kinematics(model, data)
+    root = robot.default_root_pos.copy()
+    root[2] -= lowest_point_z(model, data, np.array(collision_geoms(model))).min()
+    frames = 25
+    return clip_from_joints(robot, name="squat", fps=50.0, root_pos=np.tile(root, (frames, 1)),
+                            root_quat=np.tile([1.0, 0.0, 0.0, 0.0], (frames, 1)),
+                            joint_pos=np.tile(joints, (frames, 1)))
+
+
+@pytest.mark.slow
+def test_the_auto_start_hands_the_policy_the_clips_first_pose_standing(runs, g1_23):
+    """Controller and robot sim in lockstep through damping, move and hold: when the policy
+    starts, the robot stands in the clip's first pose on its own feet, as a training
+    episode begins (before, the band held it 3 cm above the floor, the arm 0.45 rad low)."""
+    from ams.bridge.robot_sim import RobotSim, RobotSimConfig
+
+    clip = _squat_clip(g1_23)
+    policy = load_policy_file(runs / "student.onnx")
+    sim = RobotSim(g1_23, RobotSimConfig())
+    ctl = Controller(policy, g1_23, clip, DeployConfig(auto_start=True))
+    dt, k = sim.model.opt.timestep, 0
+    decimation = round(policy.control_period_s / dt)
+    state = ctl.measure(sim.fill_state(), 0.0)
+    while True:
+        if k % decimation == 0:
+            cmd = ctl.tick(k * dt, state)
+            if ctl.phase == Phase.POLICY:
+                break
+            sim.apply(cmd)
+        sim.step()
+        k += 1
+        state = ctl.measure(sim.fill_state(), k * dt)
+        assert k * dt < 10.0, ctl.events.transitions
+    assert ctl.events.fault is None
+    assert abs(sim.data.qpos[2] - clip.body_pos_w[0, 0, 2]) < 0.01
+    assert np.abs(sim.data.qpos[g1_23.qpos_adr] - clip.joint_pos[0]).max() < 0.1
+    assert sim.foot_forces().sum() > 0.8 * g1_23.mass_kg * 9.81
+
+
 # -- two real processes on loopback ------------------------------------------------------
 
 def _robot_sim(tmp_path, *extra) -> subprocess.Popen:
@@ -225,3 +282,14 @@ def test_a_base_state_policy_runs_on_the_filter_exactly_as_play_does(lookahead_r
         estimate = ctl.estimator.estimate()
         assert np.linalg.norm(estimate.anchor_pos - sim.data.xpos[anchor]) < 0.03
     assert ctl.phase == Phase.DAMPING and ctl.events.fault is None
+
+
+def test_a_stall_of_the_controller_shows_in_its_summary():
+    # One 135 ms gap among 20 ms periods (as measured beside a training run): p99 of a short
+    # run can hide it, the count of late commands and the longest period do not.
+    from ams.bridge.run import late_commands, percentiles_ms
+
+    sends = [0.0, 0.02, 0.04, 0.175, 0.195, 0.215]
+    assert late_commands(sends, 0.02) == 1
+    assert late_commands(sends[:3], 0.02) == 0
+    assert percentiles_ms(list(np.diff(sends)))["max_ms"] == pytest.approx(135.0)

@@ -59,6 +59,12 @@ class DeployConfig:
     joint_margin_rad: float = 0.05  # beyond the hard joint limits
     torque_factor: float = 1.2  # of each motor's effort limit
     damping_kd: float = 2.0  # N·m·s/rad in damping
+    # Move and hold with stiffer PD (kp × this, kd × its root: the same damping ratio): at
+    # the policy's gains the pose sags under gravity (measured on a synthetic clip's first
+    # pose: the pelvis 2.4 cm low, a shoulder 0.45 rad off), a start no training episode
+    # began from; at 3× 0.7 cm and 0.07 rad, within the training's start noise, at 41 % of
+    # the motors' torque limits.
+    hold_stiffness: float = 3.0
     wait_state_s: float = 10.0  # no state at all for this long: give up
     log: Path | None = None
 
@@ -168,6 +174,10 @@ class Controller:
         elif self.phase == Phase.HOLD and elapsed >= self.cfg.hold_s:
             self.enter(Phase.POLICY, now, "auto start")
 
+    def _hold_gains(self) -> tuple[np.ndarray, np.ndarray]:
+        k = self.cfg.hold_stiffness
+        return self.policy.kp * k, self.policy.kd * np.sqrt(k)
+
     # -- one tick -------------------------------------------------------------------------
     def tick(self, now: float, state: Measured | None) -> np.ndarray:
         """The command for this control period."""
@@ -185,14 +195,13 @@ class Controller:
         if self.phase == Phase.DAMPING and (finished or unattended_fault) \
                 and now - self.since >= self.cfg.end_s:
             self.enter(Phase.DONE, now, "fault" if unattended_fault else "clip finished")
-        p = self.policy
         if self.phase == Phase.MOVE:
             s = min((now - self.since) / self.cfg.move_s, 1.0)
             s = s * s * (3 - 2 * s)  # smooth start and stop
-            return self.command(self.move_from + s * (self.start_pose - self.move_from),
-                                p.kp, p.kd)
+            kp, kd = self._hold_gains()
+            return self.command(self.move_from + s * (self.start_pose - self.move_from), kp, kd)
         if self.phase == Phase.HOLD:
-            return self.command(self.start_pose, p.kp, p.kd)
+            return self.command(self.start_pose, *self._hold_gains())
         if self.phase == Phase.POLICY and state is not None:
             return self._policy(now, state)
         if self.phase in (Phase.DAMPING, Phase.DONE):

@@ -3,7 +3,8 @@ deployment controller is tested against the same messages it will meet on the ro
 
 Each physics step (the training's 200 Hz) it applies the newest valid LowCmd_ as the motor
 drivers do (torque = kp·(q* − q) + kd·(dq* − dq) + τ, through MuJoCo's position actuators,
-so the damping is integrated implicitly as in training), steps in real time and publishes
+so the damping is integrated implicitly as in training), steps in real time (catching up
+after a stall of up to 50 ms, as a robot's physics does not wait) and publishes
 LowState_ (IMU quaternion, gyroscope, accelerometer, the 35 motor slots, tick, CRC). An
 elastic band can hold the pelvis while the controller brings the robot to its pose.
 """
@@ -24,6 +25,10 @@ from ams.deploy.estimator import simulated_imu
 from ams.robot import Robot
 from ams.robot.model import derive_after_substeps
 
+# How far simulated time may fall behind the wall clock and still be caught up by stepping
+# without pause; a longer stall (a starved CPU) is given up and counted as lost.
+MAX_LAG_S = 0.05
+
 
 @dataclass
 class RobotSimConfig:
@@ -39,6 +44,13 @@ class RobotSimConfig:
     band_s: float = 3.0
     band_fade_s: float = 0.0
     band_lift_m: float = 0.0  # hold the pelvis this much higher (feet off the floor)
+    # From the first stiff command the band lowers the pelvis at this speed while the feet
+    # carry less than ``band_load_share`` of the weight, as an operator lowers a robot on its
+    # gantry until it stands: a clip's first pose is not the keyframe's height, and a robot
+    # held 2-3 cm above the floor drops when the band lets go (measured: clips that `ams
+    # play` tracks fell at frames 150-200). 0 keeps the pelvis at its first height.
+    band_lower_m_s: float = 0.3
+    band_load_share: float = 0.9
     band_stiffness: float = 1000.0  # N/m; N·m/rad about the upright
     # N·s/m; N·m·s/rad. Explicit forces: 200 N·m·s/rad on the pelvis diverged at 200 Hz.
     band_damping: float = 100.0
@@ -105,6 +117,9 @@ class RobotSim:
         if share == 0.0:
             return
         weight = self.robot.mass_kg * -self.model.opt.gravity  # the band carries it
+        if self.band_release is not None and \
+                self.foot_forces().sum() < c.band_load_share * weight[2]:
+            self.anchor[2] -= c.band_lower_m_s * self.model.opt.timestep
         d.xfrc_applied[1, :3] = share * (weight + c.band_stiffness * (self.anchor - d.qpos[:3])
                                          - c.band_damping * d.qvel[:3])
         up = d.xmat[1].reshape(3, 3)[:, 2]
@@ -165,6 +180,7 @@ def run_robot_sim(robot: Robot, cfg: RobotSimConfig, progress=print) -> dict:
              f"{1 / dt:.0f} Hz, motor map {cfg.motor_map}")
     start = time.monotonic()
     deadline = start
+    sim_start, lost = sim.data.time, 0.0
     while not stop["now"]:
         newest = None
         for message in link.take():
@@ -190,10 +206,16 @@ def run_robot_sim(robot: Robot, cfg: RobotSimConfig, progress=print) -> dict:
         if deadline > now:
             time.sleep(deadline - now)
         else:
+            # Behind: step again at once, so simulated time keeps up with the controller's
+            # clock as a real robot's physics does; beyond MAX_LAG_S the time is given up.
             counts["late_steps"] += 1
-            deadline = now  # behind: do not try to catch up in a burst
+            if now - deadline > MAX_LAG_S:
+                lost += now - deadline
+                deadline = now
     elapsed = time.monotonic() - start
-    summary = {**counts, "seconds": elapsed, "state_hz": counts["states"] / max(elapsed, 1e-9)}
+    simulated = sim.data.time - sim_start
+    summary = {**counts, "seconds": elapsed, "state_hz": counts["states"] / max(elapsed, 1e-9),
+               "real_time_factor": simulated / max(elapsed, 1e-9), "lost_s": lost}
     if cfg.record is not None and times:
         with atomic_write(cfg.record) as handle:
             np.savez(handle, time=np.array(times), body_pos=np.stack(bodies),

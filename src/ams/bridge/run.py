@@ -43,11 +43,17 @@ def _keys(enabled: bool):
         termios.tcsetattr(fd, termios.TCSADRAIN, saved)
 
 
+LATE_FACTOR = 1.5  # a command period longer than this × the control period is late
+
+
 def percentiles_ms(values: list[float]) -> dict[str, float]:
+    """Median, p99 and the worst: a single stall of several periods is what drops a
+    balancing robot, and p99 of a few hundred ticks does not show it."""
     if not values:
-        return {"p50_ms": float("nan"), "p99_ms": float("nan")}
+        return {"p50_ms": float("nan"), "p99_ms": float("nan"), "max_ms": float("nan")}
     v = np.array(values) * 1000
-    return {"p50_ms": float(np.percentile(v, 50)), "p99_ms": float(np.percentile(v, 99))}
+    return {"p50_ms": float(np.percentile(v, 50)), "p99_ms": float(np.percentile(v, 99)),
+            "max_ms": float(v.max())}
 
 
 def run_deploy(policy_path: Path, clip: Clip | None, cfg: DeployConfig,
@@ -111,11 +117,18 @@ def run_deploy(policy_path: Path, clip: Clip | None, cfg: DeployConfig,
         "command_hz": e.commands / max(elapsed, 1e-9),
         "state_hz": _rate(receipts), "loop": percentiles_ms(compute),
         "command_period": percentiles_ms(list(np.diff(sends))),
+        "late_commands": late_commands(sends, period),
         "yaw": e.yaw, "policy_ticks": e.policy_ticks,
     }
     if cfg.log is not None:
         write_text_atomic(cfg.log, json.dumps(summary) + "\n")
     return summary
+
+
+def late_commands(sends: list[float], period: float) -> int:
+    """Commands sent more than half a period late: the robot held the last targets that
+    much longer (on a shared CPU, the cause of most falls that sim2sim does not show)."""
+    return int(np.count_nonzero(np.diff(sends) > LATE_FACTOR * period)) if sends else 0
 
 
 def _rate(times: list[float]) -> float:

@@ -87,4 +87,6 @@ def deploy(
     console.print(f"{summary['phase']}: {summary['frames_run']} frames, fault "
                   f"{summary['fault']}, {summary['crc_dropped']} bad CRCs, commands "
                   f"{summary['command_hz']:.1f} Hz, states {summary['state_hz']:.0f} Hz, "
-                  f"loop p99 {summary['loop']['p99_ms']:.2f} ms")
+                  f"loop p99 {summary['loop']['p99_ms']:.2f} ms, "
+                  f"{summary['late_commands']} commands late (longest period "
+                  f"{summary['command_period']['max_ms']:.0f} ms)")

@@ -16,6 +16,8 @@ from ams.cli.common import (
 )
 from ams.robot.g1 import DEFAULT_ROBOT
 
+SLOW_WARNING = 0.95  # `ams robot sim` slower than this × real time: say so
+
 
 def fetch(
     force: Annotated[bool, typer.Option(help="Download and unpack again.")] = False,
@@ -98,3 +100,7 @@ def robot_sim(
         cfg.band_s = band
     summary = run_robot_sim(load_robot(robot), cfg, progress=console.print)
     console.print(json.dumps(summary))
+    if summary["real_time_factor"] < SLOW_WARNING:
+        console.print(f"[yellow]ran at {summary['real_time_factor']:.2f}× real time "
+                      f"({summary['lost_s']:.2f} s given up): the CPU is shared, so the "
+                      "robot's clock was not the controller's[/yellow]")
