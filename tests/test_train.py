@@ -295,6 +295,13 @@ def test_the_final_policy_is_evaluated_off_the_interval(library, tmp_path):
     trainer.train(evaluate=FrameZeroEvaluator(trainer.cfg.task, trainer.clips))
     rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").open()]
     assert [r["iteration"] for r in rows if "Eval/success_pct" in r] == [2, 3]
+    # The per-clip map of the run folder is those evaluations, clip by clip.
+    from ams.learn.curves import per_clip_frames
+
+    names, iterations, frames = per_clip_frames(rows)
+    assert names == sorted(trainer.motion_names) and iterations.tolist() == [2, 3]
+    assert frames[:, 1].tolist() == [rows[-1][f"EvalMotion/{n}_tracked_pct"] for n in names]
+    assert (tmp_path / "run" / "evaluation_per_clip.png").stat().st_size > 1000
     # Under a time limit, the iteration foreseen as the last is evaluated and ends the run
     # (the wall clock decides whether it is foreseen at all, so only this is certain).
     timed = session.new_teacher("ams", library, tmp_path / "timed", **_teacher(

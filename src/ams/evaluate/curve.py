@@ -21,6 +21,8 @@ from ams.motion.clip import Clip
 from ams.task.config import TaskConfig
 
 ActFn = Callable[[dict[str, torch.Tensor]], torch.Tensor]
+# Each clip's frames tracked (%) is logged under this prefix + its name + this suffix.
+PER_CLIP_PREFIX, PER_CLIP_SUFFIX = "EvalMotion/", "_tracked_pct"
 
 
 @dataclass
@@ -55,7 +57,7 @@ class FrameZeroEvaluator:
                 "Eval/g_mpjpe_mm": total["g_mpjpe_mm"],
                 "Eval/frames_tracked_pct": 100.0 * sum(r.frames for r in results) / possible}
         for rollout, result in zip(rollouts, results, strict=True):
-            logs[f"EvalMotion/{result.name}_tracked_pct"] = (
+            logs[f"{PER_CLIP_PREFIX}{result.name}{PER_CLIP_SUFFIX}"] = (
                 100.0 * result.frames / max(_clip_frames(rollout), 1))
         return FrameZeroResult(
             logs=logs, names=[r.name for r in results],

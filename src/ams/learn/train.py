@@ -468,8 +468,13 @@ class Trainer:
                 self.run.write_adaptive(self.motion_names, adaptive.sampling_probs,
                                         adaptive.sigma)
                 writer.close()
-                from ams.learn.curves import sampling_evolution, training_curves
+                from ams.learn.curves import (
+                    evaluation_per_clip,
+                    sampling_evolution,
+                    training_curves,
+                )
 
                 training_curves(self.run.root)
+                evaluation_per_clip(self.run.root)
                 sampling_evolution(self.run.root)
         return reason

@@ -13,17 +13,13 @@ import viser.uplot as uplot
 from mjviser import ViserMujocoScene
 from scipy.spatial import ConvexHull, QhullError
 
-from ams.learn.curves import read_rows, sampling_series, series
+from ams.learn.curves import RUN_CURVES, read_rows, sampling_series, series
 from ams.robot.g1 import DEFAULT_ROBOT
 from ams.view.content import Content, Track
 from ams.view.scene import GhostScene
 
 FRAME_RATE_HZ = 30.0  # how often the playing timeline redraws
 RUN_REFRESH_S = 5.0  # how often a run folder's curves are read again
-# What a run folder plots: metrics.jsonl key → title.
-RUN_CURVES = {"Eval/success_pct": "success from frame 0 (%)",
-              "Eval/g_mpjpe_mm": "g-MPJPE from frame 0 (mm)",
-              "Reward/total": "reward per step", "Episode/mean_error_m": "episode error (m)"}
 COM_RGB = (230, 40, 40)
 SUPPORT_RGB = (40, 170, 60)
 
