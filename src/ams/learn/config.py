@@ -159,11 +159,14 @@ class Budget:
 # policy where the float32 one does (cosine 0.999 from the same rollout).
 # The rate falling to a tenth over the time budget, paired with a constant one on the
 # milestone-2 library (README), raised the best frame-0 success 55.6 -> 66.7 % in 60 min.
+# 3 PPO epochs instead of 5: the float32 update, the larger part of an iteration on a CPU
+# without bfloat16, costs 0.28 s instead of 0.52, and on the milestone-2 library both
+# 60-minute runs (seeds 1 and 2) reached 88.9 % (5 epochs: 88.9 and 66.7 %, seeds 1, 0).
 BUDGETS: dict[str, Budget] = {
     "laptop": Budget(num_envs=128, max_iterations=100_000, time_limit_min=55.0,
                      ppo=PpoConfig(hidden_dims=(256, 128, 128), init_std=0.5,
                                    schedule="fixed", learning_rate=3e-4,
-                                   final_lr_factor=0.1),
+                                   final_lr_factor=0.1, num_learning_epochs=3),
                      action_offset="reference", compile=True,
                      termination_curriculum=TerminationCurriculum(start_scale=2.0,
                                                                   iterations=600),
