@@ -142,3 +142,22 @@ def test_an_embedded_reference_answers_each_time_step(runs, g1_23, tmp_path):
     meta = {p.key: p.value for p in onnx.load(str(tmp_path / "ref.onnx")).metadata_props}
     assert meta["ams_reference_clip"] == "balance"
     assert meta["ams_reference_frames"] == str(clip.frames)
+
+
+def test_play_and_eval_agree_under_a_command_latency(runs):
+    """`ams play --latency-ms 5` and `ams eval --latency-ms 5` hold the last targets for
+    one physics step of each period: the same frames and errors, unlike no latency."""
+    from ams.deploy.run import play_policy
+
+    played = play_policy(runs / "student.onnx", runs / "lib", latency_ms=5.0)["groups"]
+    prompt = play_policy(runs / "student.onnx", runs / "lib")["groups"]
+    result = run_ams("eval", "--policy", runs / "student", "--motions", runs / "lib", "--out",
+                     runs / "ev_late", "--latency-ms", "5")
+    assert result.returncode == 0, result.stderr
+    evaluated = json.loads((runs / "ev_late" / "metrics.json").read_text())["groups"]
+    for group, values in evaluated.items():
+        assert played[group]["frames"] == values["frames"]
+        assert abs(played[group]["g_mpjpe_mm"] - values["g_mpjpe_mm"]) < 1.0
+        assert played[group]["g_mpjpe_mm"] != prompt[group]["g_mpjpe_mm"]
+    bad = run_ams("play", runs / "student.onnx", "--motion", runs / "lib", "--latency-ms", "3")
+    assert bad.returncode == 2 and "multiple of the physics step" in bad.stderr

@@ -1,5 +1,6 @@
 """The CPU MuJoCo backend against MuJoCo's own functions."""
 
+import copy
 import json
 
 import mujoco
@@ -103,3 +104,33 @@ def test_bench_sim_prints_one_json_object() -> None:
     assert data["num_envs"] == 4 and data["rounds"] >= 3 and not data["compiled"]
     assert data["task_env_steps_per_s"] > 0 and data["physics_env_steps_per_s"] > 0
     assert data["ratio"] > 0 and data["warm_op_us"] > 0 and data["op_after_physics_us"] > 0
+
+
+def test_a_late_command_acts_after_its_latency_substeps(g1_23):
+    """Each env's new targets act its latency's physics steps into the period, the previous
+    ones holding until then: as MuJoCo stepped by hand, bit for bit; a saved state keeps
+    the latencies."""
+    n, latency = 3, np.array([0, 1, 3])
+    backend = MujocoCpuBackend(g1_23, n, threads=2)
+    qpos, qvel = _moving_start(g1_23, n)
+    backend.reset(np.arange(n), qpos, qvel)
+    backend.set_command_latency(np.arange(n), latency)
+    by_hand = [copy.deepcopy(d) for d in backend.datas]
+    default = torch.tensor(np.tile(g1_23.default_joint_pos, (n, 1)))
+    for period in range(3):
+        targets = default + 0.2 * (period + 1)
+        backend.set_targets(targets)
+        backend.step()
+        for env, data in enumerate(by_hand):
+            mujoco.mj_step(g1_23.model, data, int(latency[env]))
+            data.ctrl[:] = targets[env].numpy()
+            mujoco.mj_step(g1_23.model, data, backend.decimation - int(latency[env]))
+    np.testing.assert_array_equal(backend.qpos, np.stack([d.qpos for d in by_hand]
+                                                          ).astype(np.float32))
+    restored = MujocoCpuBackend(g1_23, n, threads=1)
+    restored.load_state_dict(backend.state_dict())
+    np.testing.assert_array_equal(restored.latency, latency)
+    with pytest.raises(ValueError, match="0 to 3 substeps"):
+        backend.set_command_latency(np.arange(1), np.array([backend.decimation]))
+    backend.close()
+    restored.close()

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from ams.errors import AmsError
 from ams.motion.clip import clip_from_joints
 from ams.task.config import Runtime, task_preset
 from ams.task.env import TrackingEnv
@@ -367,3 +368,13 @@ def test_a_run_saved_before_the_adaptive_sampling_departures_resumes_without_the
     kept["adaptive_sampling"]["refail_share"] = None
     assert config_from_run({"kind": "teacher", "train": kept}, "new") \
         .adaptive_sampling.refail_share is None
+
+
+def test_command_latency_is_drawn_per_episode_within_its_range(g1_23, stand):
+    env = TrackingEnv(_preset(latency_substeps=(1, 2)), g1_23, [stand], num_envs=16,
+                      runtime=ONE_THREAD)
+    assert set(env.backend.latency.tolist()) == {1, 2}
+    env.close()
+    with pytest.raises(AmsError, match="a whole period"):
+        TrackingEnv(_preset(latency_substeps=(0, 4)), g1_23, [stand], num_envs=1,
+                    runtime=ONE_THREAD)

@@ -36,6 +36,7 @@ def _start(robot, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_warp_steps_the_robots_as_the_c_engine_does(g1_23):
+    """Also with a command latency of 1 and 2 substeps on two of the worlds."""
     n = 3
     cpu = MujocoCpuBackend(g1_23, n, threads=1)
     gpu = MujocoWarpBackend(g1_23, n, device="cpu")
@@ -43,6 +44,7 @@ def test_warp_steps_the_robots_as_the_c_engine_does(g1_23):
     ids = np.arange(n)
     for backend in (cpu, gpu):
         backend.reset(ids, qpos, qvel)
+        backend.set_command_latency(ids, np.array([0, 1, 2]))  # world 0: none
     torch.testing.assert_close(gpu.state.body_pos_w, cpu.state.body_pos_w, atol=1e-5, rtol=0)
     default = torch.tensor(g1_23.default_joint_pos, dtype=torch.float32)
     for step in range(STEPS):

@@ -44,13 +44,17 @@ def play(
     estimator: Annotated[str, typer.Option(
         help="A base-state policy's estimator: perfect (MuJoCo's values) or kinematic (the "
              "IMU-and-legs filter a robot runs).")] = "perfect",
+    latency_ms: Annotated[float, typer.Option(
+        "--latency-ms", help="Command latency: each period's new PD targets act this late "
+                             "(a multiple of the physics step, below the control period); "
+                             "over DDS at least one step.")] = 0.0,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Sim2sim in MuJoCo from the ONNX file alone (onnxruntime, no torch): each clip from
     frame 0 with the paper's metrics, as ams eval reports them."""
     from ams.deploy.run import play_policy
 
-    result = play_policy(policy, motion, out, split, estimator)
+    result = play_policy(policy, motion, out, split, estimator, latency_ms)
     if as_json:
         print(json.dumps(result))
         return

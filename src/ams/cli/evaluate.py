@@ -34,6 +34,9 @@ def eval_command(
              "training clips, kept by ams train) or an iteration number (550)")] = "latest",
     backend: BackendOpt = None,
     device: DeviceOpt = None,
+    latency_ms: Annotated[float, typer.Option(
+        "--latency-ms", help="Command latency of every rollout, as ams play's (default: "
+                             "none, whatever the policy trained with).")] = 0.0,
 ) -> None:
     """Evaluate a policy with the paper's metrics per split (MoCap, Synthetic, All, OOD)."""
     import torch
@@ -45,7 +48,8 @@ def eval_command(
     torch.set_num_threads(1)
     evaluate_policy(policy, motions, out, split, randomize, save_rollouts, seed or 0,
                     checkpoint, runtime=Runtime(backend=backend or "cpu",
-                                                device=device or "cpu"))
+                                                device=device or "cpu"),
+                    latency_ms=latency_ms)
     print(render(table_rows([out]))["md"], end="")
     console.print(f"metrics in {out / 'metrics.json'}, per motion in {out / 'per_motion.csv'}")
 

@@ -21,7 +21,7 @@ from ams.errors import AmsError
 from ams.evaluate.metrics import Rollout
 from ams.motion.clip import Clip
 from ams.robot import Robot
-from ams.robot.model import derive_after_substeps
+from ams.robot.model import derive_after_substeps, latency_substeps
 from ams.task.config import ObservationConfig
 
 # Measured foot contact, for the contact-mismatch metric: the task's own threshold.
@@ -32,7 +32,8 @@ ESTIMATORS = ("perfect", "kinematic")  # a base-state policy's: MuJoCo's values,
 class Player:
     """One robot in MuJoCo driven by an exported student policy along one clip."""
 
-    def __init__(self, policy: PolicyFile, robot: Robot, estimator: str = "perfect"):
+    def __init__(self, policy: PolicyFile, robot: Robot, estimator: str = "perfect",
+                 latency_ms: float = 0.0):
         if estimator not in ESTIMATORS:
             raise AmsError(f"estimator {estimator!r}: choose one of {', '.join(ESTIMATORS)}")
         if policy.kind != "student":
@@ -52,6 +53,9 @@ class Player:
         if abs(self.decimation * self.model.opt.timestep - policy.control_period_s) > 1e-9:
             raise AmsError(f"{policy.path}: control period {policy.control_period_s} s is "
                            f"not a multiple of the model's {self.model.opt.timestep} s")
+        # Physics steps of each period before the policy's new targets act (a robot's
+        # command latency; the previous targets hold until then).
+        self.latency = latency_substeps(latency_ms, self.model.opt.timestep, self.decimation)
         self.qadr = robot.qpos_adr
         self.vadr = self.model.jnt_dofadr[self.model.actuator_trnid[:, 0]]
         self.tracked = [robot.body_index(b) for b in policy.body_names]
@@ -72,6 +76,7 @@ class Player:
         d.qvel[:3] = clip.body_lin_vel_w[0, 0]
         d.qvel[3:6] = quat_matrices(clip.root_quat[0]).T @ clip.body_ang_vel_w[0, 0]
         d.qvel[self.vadr] = clip.joint_vel[0]
+        d.ctrl[:] = d.qpos[self.qadr]  # what holds before the first command lands
         derive_after_substeps(self.model, self.data)
         self.clip, self.frame = clip, 0
         # The robot starts on the clip: no turn.
@@ -117,16 +122,21 @@ class Player:
     def step(self, obs: np.ndarray) -> np.ndarray:
         """One control period: the policy's action → PD targets → physics → next obs."""
         nxt = min(self.frame + 1, self.clip.frames - 1)
-        action, self.data.ctrl[:] = self.policy.act(obs, self.clip.joint_pos[nxt])
-        if self.filter is None:
-            mujoco.mj_step(self.model, self.data, self.decimation)
+        m, d = self.model, self.data
+        action, targets = self.policy.act(obs, self.clip.joint_pos[nxt])
+        if self.filter is None and not self.latency:
+            d.ctrl[:] = targets
+            mujoco.mj_step(m, d, self.decimation)
         else:  # the filter reads the IMU and encoders at every physics step, as on a robot
-            m, d = self.model, self.data
-            for _ in range(self.decimation):
+            for substep in range(self.decimation):
+                if substep == self.latency:
+                    d.ctrl[:] = targets
                 mujoco.mj_step(m, d)
-                quat, gyro, accel = simulated_imu(m, d)
-                self.filter.update(m.opt.timestep, quat_matrices(quat), gyro, accel,
-                                   d.qpos[self.qadr], d.qvel[self.vadr], d.actuator_force)
+                if self.filter is not None:
+                    quat, gyro, accel = simulated_imu(m, d)
+                    self.filter.update(m.opt.timestep, quat_matrices(quat), gyro, accel,
+                                       d.qpos[self.qadr], d.qvel[self.vadr],
+                                       d.actuator_force)
         derive_after_substeps(self.model, self.data)
         self.frame, self.action = nxt, action
         self.observation.push(self._proprioception())

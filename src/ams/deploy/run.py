@@ -17,9 +17,11 @@ from ams.robot import load_robot
 
 
 def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
-                split: str | None = None, estimator: str = "perfect") -> dict:
+                split: str | None = None, estimator: str = "perfect",
+                latency_ms: float = 0.0) -> dict:
     """Metrics per clip and over all of them (the layout of ``ams eval``'s groups);
-    ``estimator``: a base-state policy's (ams.deploy.play.ESTIMATORS)."""
+    ``estimator``: a base-state policy's (ams.deploy.play.ESTIMATORS); ``latency_ms``:
+    the command latency (Player)."""
     policy = load_policy_file(policy_path)
     robot = load_robot(policy.robot)
     if motion.is_dir():
@@ -32,7 +34,7 @@ def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
         raise AmsError(f"--motion {motion}: a clip (.npz) or a library folder")
     if not clips:
         raise AmsError(f"{motion}: no clips{f' in split {split}' if split else ''}")
-    player = Player(policy, robot, estimator)
+    player = Player(policy, robot, estimator, latency_ms)
     for clip, _ in clips:
         if abs(clip.fps * policy.control_period_s - 1.0) > 1e-6:
             raise AmsError(f"{clip.name}: {clip.fps:g} fps, the policy runs at "
@@ -42,6 +44,7 @@ def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
                          "frames": m.frames, "g_mpjpe_mm": m.g_mpjpe_mm,
                          "mpjpe_mm": m.mpjpe_mm} for m in metrics]
     result = {"policy": str(policy_path), "motions": str(motion), "estimator": estimator,
+              "latency_ms": latency_ms,
               "groups": by_split(metrics), "clips": rows}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)

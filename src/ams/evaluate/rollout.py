@@ -24,11 +24,15 @@ from ams.task.config import FAILURE_DEVIATION_M, Runtime, TaskConfig, Terminatio
 from ams.task.env import TrackingEnv
 
 
-def evaluation_task(task: TaskConfig, randomize: bool) -> TaskConfig:
+def evaluation_task(task: TaskConfig, randomize: bool, latency_substeps: int = 0
+                    ) -> TaskConfig:
+    """The task a policy is judged on: no start noise, no terminations, and one fixed
+    command latency (none by default, whatever range it was trained with)."""
     cfg = dataclasses.replace(
         task,
         command=dataclasses.replace(task.command, init_joint_noise=0.0, init_root_noise=0.0,
-                                    max_episode_s=1e9),
+                                    max_episode_s=1e9,
+                                    latency_substeps=(latency_substeps, latency_substeps)),
         terminations=TerminationConfig.off(),
         randomization=dataclasses.replace(task.randomization, enabled=randomize),
         assist=None,  # a training aid only
@@ -39,13 +43,14 @@ def evaluation_task(task: TaskConfig, randomize: bool) -> TaskConfig:
 def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
                  make_policy: Callable[[dict, int], Callable], randomize: bool = False,
                  batch: int = 32, seed: int = 0, runtime: Runtime | None = None,
-                 stop_after_failure: bool = False) -> list[Rollout]:
+                 stop_after_failure: bool = False, latency_substeps: int = 0
+                 ) -> list[Rollout]:
     """One rollout per clip; ``make_policy(example_obs, num_actions)`` builds the policy.
     ``stop_after_failure``: a rollout's arrays may end FALL_WINDOW_S after its failure
     frame instead of at the clip's end (module docstring); ``Rollout.clip_frames`` keeps
     the clip's length."""
     robot = load_robot(task.robot)
-    cfg = evaluation_task(task, randomize)
+    cfg = evaluation_task(task, randomize, latency_substeps)
     rollouts: list[Rollout] = []
     policy = None
     for start in range(0, len(clips), batch):

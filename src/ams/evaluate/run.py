@@ -20,6 +20,8 @@ from ams.evaluate.rollout import run_rollouts
 from ams.learn.config import config_from_run
 from ams.learn.rundir import RunDir
 from ams.motion.library import Library
+from ams.robot import load_robot
+from ams.robot.model import latency_substeps
 from ams.task.config import Runtime
 
 PER_MOTION_FIELDS = ("name", "source", "split", "success", "frames", "g_mpjpe_mm", "mpjpe_mm",
@@ -28,9 +30,10 @@ PER_MOTION_FIELDS = ("name", "source", "split", "success", "frames", "g_mpjpe_mm
 
 def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | None = None,
                     randomize: bool = False, save_rollouts: bool = False, seed: int = 0,
-                    checkpoint: str = "latest", runtime: Runtime | None = None) -> dict:
+                    checkpoint: str = "latest", runtime: Runtime | None = None,
+                    latency_ms: float = 0.0) -> dict:
     """``checkpoint``: the run's ``latest`` state, its ``best`` frame-0 evaluation or an
-    iteration number."""
+    iteration number; ``latency_ms``: every rollout's command latency (ams play's)."""
     rundir = RunDir(policy_run)
     meta = rundir.read_config()
     rundir.checkpoint_path(checkpoint)  # a missing one is an error before anything is written
@@ -41,6 +44,8 @@ def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | Non
     clips = [library.load(n) for n in names]
     splits = [library.entries[n].split for n in names]
     task = config_from_run(meta, policy_run).task
+    timestep = load_robot(task.robot).model.opt.timestep
+    latency = latency_substeps(latency_ms, timestep, task.decimation)
     loaded: list[Policy] = []
 
     def make_policy(obs: dict, num_actions: int) -> Policy:
@@ -48,12 +53,13 @@ def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | Non
         return loaded[-1]
 
     rollouts = run_rollouts(task, clips, splits, make_policy, randomize, seed=seed,
-                            runtime=runtime)
+                            runtime=runtime, latency_substeps=latency)
     results = [evaluate_rollout(r) for r in rollouts]
     summary = {
         "policy": str(policy_run.resolve()), "kind": meta["kind"],
         "preset": meta["train"]["preset"], "motions": str(motions.resolve()),
         "split": split or "all", "randomize": randomize, "seed": seed,
+        "latency_ms": latency_ms,
         "checkpoint": checkpoint, "iteration": loaded[0].iteration,
         "failed_rollouts": "errors counted up to and including the failure frame",
         "groups": by_split(results),

@@ -91,6 +91,17 @@ class Robot:
         }
 
 
+def latency_substeps(latency_ms: float, timestep_s: float, decimation: int) -> int:
+    """A command latency in whole physics steps, below one control period."""
+    substeps = round(latency_ms * 1e-3 / timestep_s)
+    if latency_ms < 0 or abs(substeps * timestep_s - latency_ms * 1e-3) > 1e-9 \
+            or substeps >= decimation:
+        raise AmsError(f"latency {latency_ms:g} ms: a multiple of the physics step "
+                       f"({timestep_s * 1e3:g} ms) below the control period "
+                       f"({decimation * timestep_s * 1e3:g} ms)")
+    return substeps
+
+
 def build_scene_spec(xml: Path) -> mujoco.MjSpec:
     """The raw G1 MJCF plus floor, actuators, armature, contact settings and keyframe."""
     spec = mujoco.MjSpec.from_file(str(xml))

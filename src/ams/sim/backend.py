@@ -39,6 +39,16 @@ class ModelParams:
     kd_scale: np.ndarray  # (N, J)
 
 
+def check_latency(substeps: np.ndarray, decimation: int) -> np.ndarray:
+    """Command latencies as integer substeps within one period (a later command is a
+    whole policy step late: the randomiser's action delay)."""
+    substeps = np.asarray(substeps, dtype=np.int64)
+    if substeps.size and (substeps.min() < 0 or substeps.max() >= decimation):
+        raise ValueError(f"command latency must be 0 to {decimation - 1} substeps, "
+                         f"got {substeps.min()} to {substeps.max()}")
+    return substeps
+
+
 class SimBackend(Protocol):
     num_envs: int
     step_dt: float  # policy period: timestep × decimation
@@ -48,6 +58,11 @@ class SimBackend(Protocol):
 
     def set_targets(self, joint_targets: torch.Tensor) -> None:
         """Joint position targets (N, J) for the actuator PD of the next step."""
+
+    def set_command_latency(self, env_ids: np.ndarray, substeps: np.ndarray) -> None:
+        """A robot's command latency: from now on, in each period of the given
+        environments the new targets act only after ``substeps`` physics substeps (0 to
+        decimation − 1), the previous ones holding until then."""
 
     def step(self) -> None:
         """Advance every environment by one policy period."""

@@ -19,7 +19,7 @@ import torch
 
 from ams.robot import Robot
 from ams.robot.model import DECIMATION, derive_after_substeps
-from ams.sim.backend import ModelParams, SimState
+from ams.sim.backend import ModelParams, SimState, check_latency
 
 # Sensors whose evaluation makes MuJoCo compute cfrc_ext (mj_rnePostConstraint).
 CFRC_SENSORS = [int(t) for t in (
@@ -52,6 +52,9 @@ class MujocoCpuBackend:
         self._qadr = robot.qpos_adr
         self._vadr = model.jnt_dofadr[model.actuator_trnid[:, 0]]
         self.ctrl = np.zeros((num_envs, model.nu))
+        # Per env, the physics substeps into each period before its new PD targets act
+        # (set_command_latency); the targets before them hold until then.
+        self.latency = np.zeros(num_envs, dtype=np.int64)
         self.qpos = np.zeros((num_envs, model.nq), dtype=np.float32)
         self.qvel = np.zeros((num_envs, model.nv), dtype=np.float32)
         self.xpos = np.zeros((num_envs, nb, 3), dtype=np.float32)
@@ -116,7 +119,13 @@ class MujocoCpuBackend:
         copies, which hold it, stay on the calling thread: in the workers they contended
         for the GIL and cost several times their own time."""
         model, data = self.models[env], self.datas[env]
-        self._substeps(model, data)
+        late = int(self.latency[env])
+        if late:
+            mujoco.mj_step(model, data, late)
+            data.ctrl[:] = self.ctrl[env]
+            mujoco.mj_step(model, data, self.decimation - late)
+        else:
+            self._substeps(model, data)
         self._derive(model, data)
 
     def _run(self, fn) -> None:
@@ -138,8 +147,9 @@ class MujocoCpuBackend:
 
     # -- the backend interface -----------------------------------------------------------
     def step(self) -> None:
-        for view, row in zip(self._ctrl_views, self.ctrl, strict=True):
-            view[:] = row
+        for view, row, late in zip(self._ctrl_views, self.ctrl, self.latency, strict=True):
+            if not late:  # a late env's worker sets them after its first substeps
+                view[:] = row
         self._run(self._step_one)
         self._copy_out(range(self.num_envs))
 
@@ -149,6 +159,9 @@ class MujocoCpuBackend:
 
     def set_targets(self, joint_targets: torch.Tensor) -> None:
         self.ctrl[:] = joint_targets.numpy(force=True)
+
+    def set_command_latency(self, env_ids: np.ndarray, substeps: np.ndarray) -> None:
+        self.latency[np.asarray(env_ids)] = check_latency(substeps, self.decimation)
 
     @staticmethod
     def _integration_slices(model: mujoco.MjModel) -> dict[str, slice]:
@@ -209,7 +222,8 @@ class MujocoCpuBackend:
         states = np.zeros((self.num_envs, self._state_size))
         for env, data in enumerate(self.datas):
             mujoco.mj_getState(self.models[env], data, states[env], self._state_spec)
-        out = {"integration": torch.from_numpy(states), "ctrl": torch.from_numpy(self.ctrl.copy())}
+        out = {"integration": torch.from_numpy(states), "ctrl": torch.from_numpy(self.ctrl.copy()),
+               "latency": torch.from_numpy(self.latency.copy())}
         out.update({f"buffer{i}": torch.from_numpy(b.copy()) for i, b in enumerate(self._buffers)})
         return out
 
@@ -221,6 +235,8 @@ class MujocoCpuBackend:
         for env, data in enumerate(self.datas):
             mujoco.mj_setState(self.models[env], data, states[env], self._state_spec)
         self.ctrl[:] = state["ctrl"].numpy()
+        # A state saved before command latency existed had none.
+        self.latency[:] = state["latency"].numpy() if "latency" in state else 0
         for i, buffer in enumerate(self._buffers):  # in place: the torch views stay valid
             buffer[:] = state[f"buffer{i}"].numpy()
 

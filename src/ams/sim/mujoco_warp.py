@@ -25,7 +25,7 @@ import torch
 
 from ams.robot import Robot
 from ams.robot.model import DECIMATION
-from ams.sim.backend import ModelParams, SimState
+from ams.sim.backend import ModelParams, SimState, check_latency
 from ams.task.rotations import quat_to_matrix
 
 # The model fields a domain randomiser changes, batched one row per world when asked for.
@@ -92,6 +92,12 @@ class MujocoWarpBackend:
             view(d.subtree_com), self._cfrc)
         self._base = {f: view(getattr(self.m, f)).clone() for f in RANDOMISED_FIELDS}
         self._period_graph: Any = None
+        # Command latency (set_command_latency): per world the substeps before its new
+        # targets act, and once any world has one, each substep's targets (decimation, N,
+        # nu) that the period copies into ctrl before that substep.
+        self._latency = torch.zeros(num_envs, dtype=torch.long, device=self.torch_device)
+        self._schedule: torch.Tensor | None = None
+        self._schedule_wp: Any = None
         self._reset_mask = wp.zeros(num_envs, dtype=bool, device=self.device)
 
     # -- device plumbing ---------------------------------------------------------------
@@ -126,7 +132,9 @@ class MujocoWarpBackend:
         from mujoco_warp._src import smooth  # kinematics, com_pos, com_vel: no public alias
 
         mjw, m, d = self._mjw, self.m, self.d
-        for _ in range(self.decimation):
+        for substep in range(self.decimation):
+            if self._schedule_wp is not None:
+                self._wp.copy(d.ctrl, self._schedule_wp[substep])
             mjw.step(m, d)
         # Kinematics and velocities at the state the substeps ended in (step leaves them
         # at the state before its last integration): mj_kinematics, mj_comPos, mj_comVel,
@@ -157,7 +165,23 @@ class MujocoWarpBackend:
                 self._mjw.step(self.m, self.d)
 
     def set_targets(self, joint_targets: torch.Tensor) -> None:
-        self._ctrl.copy_(joint_targets)
+        if self._schedule is None:
+            self._ctrl.copy_(joint_targets)
+            return
+        substep = torch.arange(self.decimation, device=self.torch_device)
+        late = (substep[:, None] < self._latency[None, :])[..., None]
+        self._schedule.copy_(torch.where(late, self._ctrl[None], joint_targets[None]))
+
+    def set_command_latency(self, env_ids: np.ndarray, substeps: np.ndarray) -> None:
+        dev = self.torch_device
+        ids = torch.as_tensor(np.asarray(env_ids), dtype=torch.long, device=dev)
+        self._latency[ids] = torch.as_tensor(check_latency(substeps, self.decimation),
+                                             device=dev)
+        if self._schedule is None and bool((self._latency > 0).any()):
+            self._schedule = torch.zeros((self.decimation, *self._ctrl.shape),
+                                         dtype=self._ctrl.dtype, device=dev)
+            self._schedule_wp = self._wp.from_torch(self._schedule)
+            self._period_graph = None  # captured again, with the per-substep copies
 
     def reset(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """The C backend's reset: time 0, no warm start, no applied forces, the given
@@ -226,8 +250,10 @@ class MujocoWarpBackend:
     def state_dict(self) -> dict[str, torch.Tensor]:
         """The integration state (with the solver's warm start) and the task-facing arrays:
         restoring both continues a run exactly."""
-        return {f: self._torch(getattr(self.d, f)).detach().cpu().clone()
-                for f in self._STATE_FIELDS}
+        state = {f: self._torch(getattr(self.d, f)).detach().cpu().clone()
+                 for f in self._STATE_FIELDS}
+        state["latency"] = self._latency.cpu().clone()
+        return state
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
         for f in self._STATE_FIELDS:
@@ -236,6 +262,8 @@ class MujocoWarpBackend:
                 raise ValueError(f"simulator state {f} of shape {tuple(state[f].shape)}, "
                                  f"expected {tuple(target.shape)}")
             target.copy_(state[f])  # in place: the task's views stay valid
+        if "latency" in state:  # absent from a state saved before command latency existed
+            self.set_command_latency(np.arange(self.num_envs), state["latency"].numpy())
 
     @property
     def qpos(self) -> np.ndarray:

@@ -59,9 +59,21 @@ class CommandConfig:
     action_scale: float = 0.25
     action_clip: float = 10.0
     soft_limit_factor: float = SOFT_LIMIT_FACTOR
+    # A robot's command latency, in physics substeps (5 ms each) of each policy period
+    # before the new PD targets act, drawn per episode from this range (inclusive; below
+    # the decimation). Over DDS a command computed from a state lands at least one physics
+    # step later (README, Deployment). (0, 0): none, as MuJoCo steps it.
+    latency_substeps: tuple[int, int] = (0, 0)
 
     def __post_init__(self) -> None:
         check_choice("command.action_offset", self.action_offset, ACTION_OFFSETS)
+        low, high = (int(x) for x in self.latency_substeps)
+        if not 0 <= low <= high:
+            from ams.errors import AmsError
+
+            raise AmsError("task.command.latency_substeps must be [low, high] with "
+                           f"0 <= low <= high, got {list(self.latency_substeps)}")
+        self.latency_substeps = (low, high)
 
 
 @dataclass

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from ams.errors import AmsError
 from ams.motion.clip import Clip
 from ams.robot import Robot
 from ams.sim import make_backend
@@ -64,6 +65,10 @@ class TrackingEnv:
                  seed: int = 0, backend: SimBackend | None = None,
                  runtime: Runtime | None = None):
         check_terms(cfg.rewards)
+        if cfg.command.latency_substeps[1] >= cfg.decimation:
+            raise AmsError(f"task.command.latency_substeps {list(cfg.command.latency_substeps)}"
+                           f": a latency of a whole period ({cfg.decimation} substeps) or "
+                           "more is the randomiser's action delay (action_delay_steps)")
         runtime = runtime or Runtime()
         self.cfg, self.robot, self.num_envs = cfg, robot, num_envs
         self.backend = backend or make_backend(
@@ -190,6 +195,11 @@ class TrackingEnv:
         """New episode parameters and the (N, ·) restart state's ``env_ids`` rows."""
         if self.randomizer.enabled:
             self.backend.set_model_params(env_ids, self.randomizer.sample(env_ids))
+        low, high = self.cfg.command.latency_substeps
+        if high > 0:  # no draw without it: runs without latency keep their random streams
+            latency = torch.randint(low, high + 1, (len(env_ids),), generator=self.generator,
+                                    device=self.device)
+            self.backend.set_command_latency(env_ids, latency.cpu().numpy())
         self.backend.reset(env_ids, qpos.cpu().numpy()[env_ids], qvel.cpu().numpy()[env_ids])
 
     def context(self) -> StepContext:

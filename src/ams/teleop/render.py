@@ -43,7 +43,8 @@ def side_by_side_video(video: Path, frame_t: list[float], robot_qpos: np.ndarray
             frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
             left = frame.reformat(width=panel_width, height=panel_height).to_ndarray(
                 format="rgb24")
-            both = np.concatenate([left, robot_image], axis=1)
+            # uint8 stated for the checker: av 18's to_ndarray returns an untyped array.
+            both = np.concatenate([left, robot_image], axis=1).astype(np.uint8, copy=False)
             for packet in stream.encode(av.VideoFrame.from_ndarray(both, format="rgb24")):
                 container.mux(packet)
         for packet in stream.encode():
