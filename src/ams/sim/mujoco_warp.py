@@ -96,6 +96,7 @@ class MujocoWarpBackend:
         # targets act, and once any world has one, each substep's targets (decimation, N,
         # nu) that the period copies into ctrl before that substep.
         self._latency = torch.zeros(num_envs, dtype=torch.long, device=self.torch_device)
+        self._late: torch.Tensor | None = None  # (decimation, N, 1): substep before latency
         self._schedule: torch.Tensor | None = None
         self._schedule_wp: Any = None
         self._reset_mask = wp.zeros(num_envs, dtype=bool, device=self.device)
@@ -165,12 +166,10 @@ class MujocoWarpBackend:
                 self._mjw.step(self.m, self.d)
 
     def set_targets(self, joint_targets: torch.Tensor) -> None:
-        if self._schedule is None:
+        if self._schedule is None or self._late is None:  # both exist once any world is late
             self._ctrl.copy_(joint_targets)
             return
-        substep = torch.arange(self.decimation, device=self.torch_device)
-        late = (substep[:, None] < self._latency[None, :])[..., None]
-        self._schedule.copy_(torch.where(late, self._ctrl[None], joint_targets[None]))
+        self._schedule.copy_(torch.where(self._late, self._ctrl[None], joint_targets[None]))
 
     def set_command_latency(self, env_ids: np.ndarray, substeps: np.ndarray) -> None:
         dev = self.torch_device
@@ -182,6 +181,9 @@ class MujocoWarpBackend:
                                          dtype=self._ctrl.dtype, device=dev)
             self._schedule_wp = self._wp.from_torch(self._schedule)
             self._period_graph = None  # captured again, with the per-substep copies
+        if self._schedule is not None:  # derived here, where latency changes, not per step
+            substep = torch.arange(self.decimation, device=dev)
+            self._late = (substep[:, None] < self._latency[None, :])[..., None]
 
     def reset(self, env_ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """The C backend's reset: time 0, no warm start, no applied forces, the given
