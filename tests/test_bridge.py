@@ -156,6 +156,30 @@ def _finish(robot: subprocess.Popen, deploy: subprocess.Popen, tmp_path) -> dict
     return json.loads((tmp_path / "deploy.json").read_text())
 
 
+def test_a_run_a_guard_stopped_is_not_tracked_end_to_end(g1_23):
+    """A run whose bodies followed the clip exactly but whose policy a guard stopped half
+    way is not a success; the same run to the clip's last frame is."""
+    from ams.bridge.score import score_run
+
+    clip = _squat_clip(g1_23)
+
+    def run(last_frame: int, fault: str | None):
+        ticks = [(0.02 * f, f) for f in range(last_frame)]  # the frame each command stepped
+        frames = list(range(last_frame + 1))  # ... and the state after the last one
+        record = {"time": 0.02 * np.array(frames, dtype=float),
+                  "body_pos": clip.body_pos_w[frames],
+                  "foot_force": np.full((len(frames), 2), 300.0)}
+        summary = {"policy_ticks": ticks, "yaw": 0.0, "fault": fault}
+        return score_run(record, summary, clip, g1_23.body_names, list(clip.body_names),
+                         g1_23.foot_bodies)
+
+    whole = run(clip.frames - 1, None)
+    assert whole.success and whole.frames == clip.frames - 1 and whole.g_mpjpe_mm < 1e-3
+    stopped = run(clip.frames // 2, "tilt 1.02 rad")
+    assert not stopped.success and stopped.failure_cause == "tilt 1.02 rad"
+    assert stopped.g_mpjpe_mm < 1e-3  # what it ran, it tracked
+
+
 @pytest.mark.slow
 def test_the_policy_tracks_in_the_robot_sim_as_in_play(runs, g1_23, tmp_path):
     from ams.bridge.score import score_run

@@ -5,6 +5,8 @@ clip relative to its start)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from ams.deploy.observation import rotation_z
@@ -36,7 +38,13 @@ def score_run(record: dict, summary: dict, clip: Clip, body_names: list[str],
     foot_vel = np.diff(foot_pos, axis=0) / np.maximum(dt, 1e-6)
     threshold = ObservationConfig().contact_threshold_n
     # Frame 0 is where both start; the metrics count the frames after it, as ams play does.
-    return evaluate_rollout(Rollout(
+    metrics = evaluate_rollout(Rollout(
         name=clip.name, source=clip.source, split="robot-sim", body_pos=body[1:, index],
         ref_body_pos=ref[1:, index], contacts=record["foot_force"][rows][1:] > threshold,
         ref_contacts=clip.contacts[frames][1:], foot_vel=foot_vel, fps=clip.fps))
+    if metrics.success and frames[-1] < clip.frames - 1:
+        # A guard (tilt, joint range, torque, watchdog) stopped the policy before the
+        # clip's end, still within 0.5 m: the clip is not tracked end to end.
+        return dataclasses.replace(metrics, success=False,
+                                   failure_cause=summary.get("fault") or "stopped")
+    return metrics
