@@ -127,7 +127,7 @@ def test_dagger_loss_falls_on_a_fixed_batch(teacher_run, tmp_path):
 
 def test_distill_settings_set_the_optimiser_steps_per_rollout(teacher_run, tmp_path):
     """rsl-rl's one optimiser step per rollout (``distill_gradient_length=null``), and the
-    default 2 passes × 24/4 steps; ``--set`` reaches the run's config."""
+    default passes × 24/4 steps; ``--set`` reaches the run's config."""
     def steps_in_one_update(student) -> int:
         alg, venv = student.alg, student.venv
         obs = venv.get_observations()
@@ -146,11 +146,46 @@ def test_distill_settings_set_the_optimiser_steps_per_rollout(teacher_run, tmp_p
     assert (train["distill_epochs"], train["distill_gradient_length"]) == (1, None)
     assert steps_in_one_update(one) == 1
     student = session.new_student(teacher_run, tmp_path / "s2", **_small())
-    assert steps_in_one_update(student) == 2 * student.cfg.ppo.num_steps_per_env // 4
+    assert student.cfg.distill_epochs == 4
+    assert steps_in_one_update(student) == 4 * student.cfg.ppo.num_steps_per_env // 4
     with pytest.raises(AmsError, match="must be at least 1"):
         session.new_student(teacher_run, tmp_path / "s0", settings=["distill_epochs=0"],
                             **_small())
     assert not (tmp_path / "s0").exists()
+
+
+def _layer_widths(model: torch.nn.Module) -> list[int]:
+    return [m.out_features for m in model.modules() if isinstance(m, torch.nn.Linear)]
+
+
+def test_a_student_has_its_own_size_and_todays_distill_settings(teacher_run, tmp_path):
+    """The student's MLP is ``student_hidden_dims`` whatever the teacher's, in training and
+    when evaluation rebuilds it; DAgger's settings are today's defaults, not those recorded
+    in the teacher's config.json; a student saved before it had its own size is rebuilt at
+    its teacher's."""
+    import shutil
+
+    from ams.learn.config import TrainConfig, config_from_run
+
+    teacher = tmp_path / "teacher"
+    shutil.copytree(teacher_run, teacher)
+    meta = json.loads((teacher / "config.json").read_text())
+    meta["train"]["distill_epochs"] = 1  # as a teacher of another day recorded it
+    (teacher / "config.json").write_text(json.dumps(meta))
+    student = session.new_student(teacher, tmp_path / "s", settings=[
+        "student_hidden_dims=[32,16]"], **_small(max_iterations=1))
+    assert student.cfg.distill_epochs == TrainConfig().distill_epochs != 1
+    teacher_widths = _layer_widths(student.alg.teacher)
+    assert _layer_widths(student.alg.student) == [32, 16, student.env.num_actions]
+    assert teacher_widths[:-1] == list(student.cfg.ppo.hidden_dims) != [32, 16]
+    student.train()
+    obs = student.venv.get_observations().to_dict()
+    policy = Policy(tmp_path / "s", obs, student.env.num_actions)
+    assert _layer_widths(policy.model) == [32, 16, student.env.num_actions]
+    saved = RunDir(tmp_path / "s").read_config()
+    del saved["train"]["student_hidden_dims"]  # a student of an earlier version
+    assert config_from_run(saved, tmp_path).student_hidden_dims == \
+        tuple(saved["train"]["ppo"]["hidden_dims"])
 
 
 def test_a_noisy_student_sees_measurement_noise_only_on_what_a_robot_measures(teacher_run,

@@ -8,7 +8,7 @@ import torch
 from tensordict import TensorDict
 
 from ams.learn.config import config_from_run
-from ams.learn.models import build_model, model_spec
+from ams.learn.models import build_model, model_spec, student_spec
 from ams.learn.policy_average import deployable_state
 from ams.learn.rundir import RunDir
 
@@ -30,7 +30,9 @@ class Policy:
         group, obs_set, key = (("teacher", "actor", "actor_state_dict") if self.kind == "teacher"
                                else ("student", "student", "student_state_dict"))
         self.group = group
-        self.model = build_model(model_spec(p, stochastic=self.kind == "teacher"), obs,
+        spec = (model_spec(p, stochastic=True) if self.kind == "teacher"
+                else student_spec(self.config))
+        self.model = build_model(spec, obs,
                                  {obs_set: [group]}, obs_set, num_actions)
         self.model.load_state_dict(deployable_state(loaded, key))
         self.model.to(next(iter(example_obs.values())).device)  # where the env steps

@@ -81,8 +81,17 @@ class TrainConfig:
     # 3,072 labelled states; 2 × 6 steps instead of 1 cost 0.04 s per iteration and, from
     # the same teacher in 20 minutes, raised the student's best success 22.2 → 55.6 %, the
     # teacher's (README "Milestone 2", the student).
-    distill_epochs: int = 2
+    # 4 passes and a 512-256-128 student (the laptop teacher's net is 256-128-128): from
+    # M60e3s0 in 20 minutes, 88.9 % (2 passes at the teacher's size: it sank onto the
+    # stance ankle's limit in the deepest one-leg squat) -> 100 %, the teacher's (README
+    # "Milestone 3 on M60e3s0"). A new student takes these (DISTILL_FIELDS) from today's
+    # defaults or --set, not from its teacher's config.json, where they were never used.
+    distill_epochs: int = 4
     distill_gradient_length: int | None = 4
+    student_hidden_dims: tuple[int, ...] = (512, 256, 128)
+    # distill_learning_rate falls linearly to this fraction of itself over the budget, as
+    # ppo.final_lr_factor does PPO's; None: constant.
+    distill_final_lr_factor: float | None = None
     num_envs: int = 64
     max_iterations: int = 1000
     time_limit_min: float | None = None
@@ -104,6 +113,10 @@ class TrainConfig:
                                        and self.distill_gradient_length < 1):
             raise AmsError(f"distill_epochs and distill_gradient_length must be at least 1, "
                            f"got {self.distill_epochs} and {self.distill_gradient_length}")
+        if self.distill_final_lr_factor is not None and not 0.0 <= \
+                self.distill_final_lr_factor <= 1.0:
+            raise AmsError(f"distill_final_lr_factor must be in [0, 1], "
+                           f"got {self.distill_final_lr_factor}")
 
 
 @dataclass(frozen=True)
@@ -237,6 +250,10 @@ def config_from_run(meta: dict, where: object, key: str = "train") -> TrainConfi
     return cfg
 
 
+# The settings of DAgger alone (a teacher never uses them).
+DISTILL_FIELDS = ("distill_learning_rate", "distill_epochs", "distill_gradient_length",
+                  "student_hidden_dims", "distill_final_lr_factor")
+
 # Adaptive sampling's departures, as a run saved before each existed ran without it.
 _ADAPTIVE_BEFORE = {"rank_within_source": False, "refail_share": None}
 
@@ -244,10 +261,14 @@ _ADAPTIVE_BEFORE = {"rank_within_source": False, "refail_share": None}
 def _migrated(section: object, student: bool = False) -> object:
     """A config.json section of an earlier version in today's shape: ``compile`` and
     ``threads`` sat inside ``task`` before they moved to ``runtime``; a student distilled
-    before the student's look-ahead existed observed none (its network's input says so);
-    a run saved before an adaptive-sampling departure existed resumes without it."""
+    before the student's look-ahead existed observed none (its network's input says so)
+    and one distilled before the student had its own size has its teacher's; a run saved
+    before an adaptive-sampling departure existed resumes without it."""
     if not isinstance(section, dict):
         return section
+    if student and "student_hidden_dims" not in section and isinstance(
+            section.get("ppo"), dict) and "hidden_dims" in section["ppo"]:
+        section = {**section, "student_hidden_dims": section["ppo"]["hidden_dims"]}
     sampling = section.get("adaptive_sampling")
     if isinstance(sampling, dict) and any(k not in sampling for k in _ADAPTIVE_BEFORE):
         section = {**section, "adaptive_sampling": {**_ADAPTIVE_BEFORE, **sampling}}

@@ -10,7 +10,7 @@ from rsl_rl.algorithms import Distillation
 
 from ams.learn.config import TrainConfig
 from ams.learn.distributed import ONE_PROCESS, Ranks
-from ams.learn.models import model_spec
+from ams.learn.models import student_spec
 from ams.learn.policy_average import deployable_state
 from ams.learn.train import Trainer, ppo_cfg
 from ams.motion.clip import Clip
@@ -30,7 +30,7 @@ def distill_cfg(cfg: TrainConfig, teacher_cfg: TrainConfig, ranks: Ranks = ONE_P
                                           else cfg.distill_gradient_length),
                       "max_grad_norm": 1.0,
                       "loss_type": "mse", "use_mixed_precision": cfg.ppo.mixed_precision},
-        "student": model_spec(cfg.ppo, stochastic=False),
+        "student": student_spec(cfg),
         "teacher": teacher,
     }
 
@@ -63,6 +63,8 @@ class Distiller(Trainer):
         state["teacher_config"] = self.teacher_state["config"]
         return state
 
-    def _anneal_learning_rate(self) -> None:
-        """DAgger keeps distill_learning_rate: ppo.final_lr_factor schedules PPO's rate
-        (measured on the teacher), not this regression's."""
+    @property
+    def final_lr_factor(self) -> float | None:
+        """DAgger's own schedule (distill_final_lr_factor): ppo.final_lr_factor schedules
+        PPO's rate (measured on the teacher), not this regression's."""
+        return self.cfg.distill_final_lr_factor

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ams.errors import AmsError
 from ams.learn.config import (
+    DISTILL_FIELDS,
     TrainConfig,
     apply_overrides,
     config_from_run,
@@ -52,8 +53,12 @@ def new_student(teacher_run: Path, out: Path, motions: Path | None = None,
     teacher_cfg = config_from_run(meta, teacher_run)
     motions = motions or Path(meta["motions"])
     # DAgger labels states under the task's own terminations: no curriculum for the student.
+    # DAgger's own settings are today's: a teacher's config.json records the defaults of
+    # its day, which it never used.
+    today = TrainConfig()
     cfg = dataclasses.replace(teacher_cfg, termination_curriculum=None, assist_curriculum=None,
                               task=dataclasses.replace(teacher_cfg.task, assist=None),
+                              **{k: getattr(today, k) for k in DISTILL_FIELDS},
                               **{k: v for k, v in overrides.items() if v is not None})
     cfg = apply_overrides(cfg, settings) if settings else cfg
     checkpoint = teacher.checkpoint_path(teacher_checkpoint)

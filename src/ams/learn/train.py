@@ -298,10 +298,14 @@ class Trainer:
             done = max(done, self.trained_s / (60.0 * cfg.time_limit_min))
         return min(done, 1.0)
 
+    @property
+    def final_lr_factor(self) -> float | None:
+        return self.cfg.ppo.final_lr_factor
+
     def _anneal_learning_rate(self) -> None:
         """Linear decay to ``final_lr_factor`` of the rate over the budget: smaller steps
         as the run ends, so the policy it finishes with keeps the clips it has learned."""
-        factor = self.cfg.ppo.final_lr_factor
+        factor = self.final_lr_factor
         if factor is None:
             return
         progress = torch.tensor([self.progress()], dtype=torch.float64)
