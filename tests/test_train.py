@@ -188,6 +188,24 @@ def test_a_student_has_its_own_size_and_todays_distill_settings(teacher_run, tmp
         tuple(saved["train"]["ppo"]["hidden_dims"])
 
 
+def test_the_students_rate_falls_only_by_its_own_factor(teacher_run, tmp_path):
+    """``distill_final_lr_factor`` lowers DAgger's rate linearly over the budget; the
+    teacher's ``ppo.final_lr_factor`` (0.1 in the laptop budget) never does."""
+    def rates(name: str, settings: list[str]) -> list[float]:
+        session.new_student(teacher_run, tmp_path / name, settings=settings,
+                            **_small()).train()
+        rows = (tmp_path / name / "metrics.jsonl").read_text().splitlines()
+        return [json.loads(r)["Policy/learning_rate"] for r in rows]
+
+    base = session.TrainConfig().distill_learning_rate
+    assert rates("constant", []) == pytest.approx([base, base])
+    assert rates("falling", ["distill_final_lr_factor=0.5"]) == pytest.approx(
+        [base, base * (1 - 0.5 * 0.5)])
+    with pytest.raises(AmsError, match="distill_final_lr_factor"):
+        session.new_student(teacher_run, tmp_path / "bad",
+                            settings=["distill_final_lr_factor=2"], **_small())
+
+
 def test_a_noisy_student_sees_measurement_noise_only_on_what_a_robot_measures(teacher_run,
                                                                               tmp_path):
     """``task.observations.student_noise``: the student's observation moves within the
