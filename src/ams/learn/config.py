@@ -82,9 +82,10 @@ class TrainConfig:
     # the same teacher in 20 minutes, raised the student's best success 22.2 → 55.6 %, the
     # teacher's (README "Milestone 2", the student).
     # 4 passes and a 512-256-128 student (the laptop teacher's net is 256-128-128): from
-    # M60e3s0 in 20 minutes, 88.9 % (2 passes at the teacher's size: it sank onto the
-    # stance ankle's limit in the deepest one-leg squat) -> 100 %, the teacher's (README
-    # "Milestone 3 on M60e3s0"). A new student takes these (DISTILL_FIELDS) from today's
+    # M60e3s0 in 20 minutes, 88.9 % in all four runs at 2 passes and the teacher's size
+    # (each sank onto the stance ankle's limit in the deepest one-leg squat) -> 100 %, the
+    # teacher's, at seed 0, 77.8 and 88.9 % at seeds 1 and 2 (README "Milestone 3 on
+    # M60e3s0"). A new student takes these (DISTILL_FIELDS) from today's
     # defaults or --set, not from its teacher's config.json, where they were never used.
     distill_epochs: int = 4
     distill_gradient_length: int | None = 4
