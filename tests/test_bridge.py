@@ -277,6 +277,18 @@ def test_states_with_a_wrong_crc_are_dropped_and_counted(runs, tmp_path):
 
 
 @pytest.mark.slow
+def test_every_state_reaches_the_base_state_filter_with_its_own_time(lookahead_runs,
+                                                                     tmp_path):
+    """The robot sends ~4 states per control period: each is measured as it arrives, so
+    the filter steps on each (it had taken only the oldest of each tick's batch, the
+    others stamped with the same time)."""
+    summary = _finish(_robot_sim(tmp_path), _deploy(lookahead_runs.parent, tmp_path,
+                                                    policy="lookahead.onnx"), tmp_path)
+    ticks = len(summary["policy_ticks"])
+    assert ticks > 10 and summary["filtered_states"] >= 3 * (ticks - 1)
+
+
+@pytest.mark.slow
 def test_deploy_refuses_a_policy_for_another_joint_order(runs, tmp_path):
     swapped_joint_policy(runs / "student.onnx", tmp_path / "swapped.onnx")
     result = run_ams("deploy", tmp_path / "swapped.onnx", "--motion",

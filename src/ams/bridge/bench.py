@@ -1,8 +1,9 @@
 """`ams bench deploy`: the controller on loopback against `ams robot sim` in another process.
 
-Reports the controller's loop latency (state in → command out, p50/p99) against the policy's
-own inference time measured in the same run (the baseline: what the loop adds to it), and
-the achieved command and state rates against the 50 Hz policy and 500 Hz state targets."""
+Reports the controller's loop latency (a tick's start → its command out, p50/p99) against
+the policy's own inference time measured in the same run (the baseline: what the loop adds
+to it), the age of the state each tick acts on, and the achieved command and state rates
+against the 50 Hz policy and 500 Hz state targets."""
 
 from __future__ import annotations
 
@@ -47,6 +48,7 @@ def bench_deploy(policy_path: Path, clip: Clip | None, seconds: float) -> dict:
     return {
         "policy": str(policy_path), "clip": clip.name, "policy_frames": summary["frames_run"],
         "fault": summary["fault"], "loop": summary["loop"], "inference": baseline,
+        "state_age": summary["state_age"],
         "loop_over_inference_p50": summary["loop"]["p50_ms"] / baseline["p50_ms"],
         "command_hz": summary["command_hz"], "command_target_hz": COMMAND_TARGET_HZ,
         "command_ratio": summary["command_hz"] / COMMAND_TARGET_HZ,

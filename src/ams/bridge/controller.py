@@ -90,6 +90,7 @@ class Events:
     policy_ticks: list[tuple[float, int]] = field(default_factory=list)  # state time, frame
     crc_dropped: int = 0
     states: int = 0
+    filtered: int = 0  # states the base-state filter took
     commands: int = 0
     fault: str | None = None
     yaw: float = 0.0
@@ -297,6 +298,7 @@ class Controller:
         self.estimator.update(state.time - last, state.pelvis_rot, state.gyro, state.accel,
                               state.joint_pos, state.joint_vel, state.torque)
         self.filtered_at = state.time
+        self.events.filtered += 1
 
 
 def _matrix_quat(rot: np.ndarray) -> np.ndarray:

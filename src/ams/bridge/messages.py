@@ -161,6 +161,17 @@ class Link:
                                  qos=Qos(Policy.Reliability.BestEffort,
                                          Policy.History.KeepLast(64)))
 
+        from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
+
+        self.waitset = WaitSet(self.participant)
+        self.waitset.attach(ReadCondition(self.reader, SampleState.Any | ViewState.Any
+                                          | InstanceState.Any))
+
+    def wait(self, seconds: float) -> None:
+        """Block until a sample is ready to take or ``seconds`` have passed."""
+        if seconds > 0:
+            self.waitset.wait(int(seconds * 1e9))
+
     def write(self, message) -> None:
         self.writer.write(message)
 

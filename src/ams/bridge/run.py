@@ -69,8 +69,20 @@ def run_deploy(policy_path: Path, clip: Clip | None, cfg: DeployConfig,
     stop = {"now": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
     period = policy.control_period_s
-    compute, sends, receipts = [], [], []
+    compute, sends, receipts, ages = [], [], [], []
     state = None
+
+    def take_states() -> None:
+        """Measure every state that has arrived, each stamped with its own arrival (the
+        watchdog's age and the base-state filter's time steps are the states' own)."""
+        nonlocal state
+        for message in link.take():
+            arrived = time.monotonic()
+            measured = ctl.measure(messages.state_from_message(message), arrived)
+            if measured is not None:
+                state = measured
+                receipts.append(arrived)
+
     started = time.monotonic()
     deadline = started
     phase = ctl.phase
@@ -79,12 +91,11 @@ def run_deploy(policy_path: Path, clip: Clip | None, cfg: DeployConfig,
              + ("" if cfg.auto_start else "; keys: s start, p policy, d damping, q quit"))
     with _keys(not cfg.auto_start) as key:
         while not stop["now"] and ctl.phase != Phase.DONE:
+            begun = time.monotonic()
+            take_states()  # what came since the wait below (usually nothing)
             now = time.monotonic()
-            for message in link.take():
-                measured = ctl.measure(messages.state_from_message(message), now)
-                if measured is not None:
-                    state = measured
-                    receipts.append(now)
+            if state is not None:
+                ages.append(now - state.time)
             pressed = key()
             if pressed:
                 ctl.request(pressed, now, state)
@@ -94,7 +105,7 @@ def run_deploy(policy_path: Path, clip: Clip | None, cfg: DeployConfig,
             link.write(messages.cmd_to_message(ctl.tick(now, state)))
             ctl.events.commands += 1
             sends.append(time.monotonic())
-            compute.append(sends[-1] - now)
+            compute.append(sends[-1] - begun)
             if ctl.phase != phase:
                 phase = ctl.phase
                 progress(f"{now - started:6.2f} s  {phase.value}: "
@@ -102,20 +113,25 @@ def run_deploy(policy_path: Path, clip: Clip | None, cfg: DeployConfig,
             if max_s is not None and now - started > max_s:
                 break
             deadline += period
-            pause = deadline - time.monotonic()
-            if pause > 0:
-                time.sleep(pause)
-            else:
+            if deadline < time.monotonic():
                 deadline = time.monotonic()
+            # Until the next tick, states are taken as they arrive (~4 of 200 Hz a period,
+            # ~1 ms each to deserialise and check), so a tick handles only the newest:
+            # what lay between a state and its command was that whole backlog.
+            while (pause := deadline - time.monotonic()) > 0:
+                link.wait(pause)
+                take_states()
     e = ctl.events
     elapsed = time.monotonic() - started
     summary = {
         "policy": str(policy_path), "clip": clip.name if clip is not None else None,
         "phase": ctl.phase.value, "fault": e.fault, "transitions": e.transitions,
         "frames_run": ctl.frame, "crc_dropped": e.crc_dropped, "states": e.states,
+        "filtered_states": e.filtered,
         "commands": e.commands, "seconds": elapsed,
         "command_hz": e.commands / max(elapsed, 1e-9),
         "state_hz": _rate(receipts), "loop": percentiles_ms(compute),
+        "state_age": percentiles_ms(ages),
         "command_period": percentiles_ms(list(np.diff(sends))),
         "late_commands": late_commands(sends, period),
         "yaw": e.yaw, "policy_ticks": e.policy_ticks,

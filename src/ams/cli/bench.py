@@ -103,7 +103,8 @@ def bench_deploy_command(
     loop, inference = result["loop"], result["inference"]
     console.print(f"loop p50 {loop['p50_ms']:.2f} ms, p99 {loop['p99_ms']:.2f} ms (policy "
                   f"inference alone p50 {inference['p50_ms']:.2f} ms, ratio "
-                  f"{result['loop_over_inference_p50']:.1f}); commands "
+                  f"{result['loop_over_inference_p50']:.1f}); state age p50 "
+                  f"{result['state_age']['p50_ms']:.2f} ms; commands "
                   f"{result['command_hz']:.1f} Hz of {result['command_target_hz']:.0f} "
                   f"({result['command_ratio']:.2f}), states {result['state_hz']:.0f} Hz of "
                   f"{result['state_target_hz']:.0f} ({result['state_ratio']:.2f})")
