@@ -127,10 +127,15 @@ def zeroed_export(run: Path, out: Path) -> None:
     shutil.copytree(run, copy)
     checkpoint = copy / "checkpoints" / "latest.pt"
     state = torch.load(checkpoint, weights_only=False)
-    last = max(k for k in state["algorithm"]["student_state_dict"] if k.startswith("mlp."))
-    layer = last.rsplit(".", 1)[0]
-    for name in ("weight", "bias"):
-        state["algorithm"]["student_state_dict"][f"{layer}.{name}"].zero_()
+    # Export takes the weight average where the run kept one (learn/policy_average.py).
+    weights = [state["algorithm"]["student_state_dict"]]
+    if state.get("policy_average"):
+        weights.append(state["policy_average"]["policy"])
+    for tensors in weights:
+        last = max(k for k in tensors if k.startswith("mlp."))
+        layer = last.rsplit(".", 1)[0]
+        for name in ("weight", "bias"):
+            tensors[f"{layer}.{name}"].zero_()
     torch.save(state, checkpoint)
     assert run_ams("export", copy, "--out", out).returncode == 0
 

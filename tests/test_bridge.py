@@ -60,11 +60,10 @@ def test_the_state_machine_moves_runs_and_drops_to_damping_on_faults(runs, g1_23
         assert protocol.crc_ok(cmd)
     assert [p for _, p, _ in ctl.events.transitions] == ["damping", "move", "hold", "policy"]
     slots = ctl.slots
-    low, high = g1_23.joint_limits.T
     for _ in range(5):
         t += 0.02
         q = ctl.tick(t, _measured(g1_23, t))["motor_cmd"]["q"][slots]
-        assert np.all((q >= low - 1e-6) & (q <= high + 1e-6))
+        assert np.all((q >= ctl.target_low - 1e-6) & (q <= ctl.target_high + 1e-6))
     t += 0.02
     cmd = ctl.tick(t + cfg.watchdog_s + 0.01, _measured(g1_23, t))  # its state went stale
     assert ctl.phase == Phase.DAMPING and ctl.events.fault.startswith("stale state")
@@ -74,6 +73,26 @@ def test_the_state_machine_moves_runs_and_drops_to_damping_on_faults(runs, g1_23
     side = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # pelvis rolled 90°
     tilted.tick(0.02, _measured(g1_23, 0.02, pelvis_rot=side))
     assert tilted.phase == Phase.DAMPING and tilted.events.fault.startswith("tilt")
+
+
+def test_policy_targets_pass_the_joint_range_up_to_where_the_motor_saturates(runs, g1_23):
+    """Training sends the policy's PD targets unclipped (a stance ankle at its limit is
+    pushed by a target past it); the controller sends them alike, bounded only where the
+    motor saturates at the range's edge (effort / kp past it)."""
+    policy = load_policy_file(runs / "student_zero.onnx")  # actions 0: targets = reference
+    clip = Library.open(runs / "lib").load("standing")
+    ankle, knee = (g1_23.joint_names.index(n)
+                   for n in ("left_ankle_pitch_joint", "right_knee_joint"))
+    low = g1_23.joint_limits[:, 0]
+    reach = g1_23.effort_limit / policy.kp
+    clip.joint_pos[:, ankle] = low[ankle] - 0.5 * reach[ankle]
+    clip.joint_pos[:, knee] = low[knee] - 3.0 * reach[knee]
+    ctl = Controller(policy, g1_23, clip, DeployConfig())
+    ctl.enter(Phase.POLICY, 0.0)
+    q = ctl.tick(0.0, _measured(g1_23, 0.0))["motor_cmd"]["q"][ctl.slots]
+    assert ctl.phase == Phase.POLICY
+    assert q[ankle] == pytest.approx(low[ankle] - 0.5 * reach[ankle], abs=1e-5)
+    assert q[knee] == pytest.approx(low[knee] - reach[knee], abs=1e-5)
 
 
 def _squat_clip(robot):

@@ -6,8 +6,9 @@ A policy that observes the base state gets it from a kinematic-inertial filter
 (ams.deploy.estimator) run on every valid state from the policy's first tick on.
 Safety, checked on every tick while the motors hold a pose or run the policy: a stale
 state (watchdog), the pelvis tilted past a limit, a joint beyond its range, a torque beyond
-the motor's limit; each drops to damping and stays there. Targets are clipped to the joint
-limits; every message carries its CRC; a state with a wrong CRC is dropped and counted.
+the motor's limit; each drops to damping and stays there. The policy's targets are bounded
+where the motor saturates at the joint range's edge; every message carries its CRC; a
+state with a wrong CRC is dropped and counted.
 """
 
 from __future__ import annotations
@@ -113,6 +114,15 @@ class Controller:
         self.effort = robot.effort_limit
         pose = clip.joint_pos[0] if clip is not None else policy.default_joint_pos
         self.start_pose = np.clip(pose, self.low, self.high)
+        # The policy's PD targets as trained, which reach past the joint range (an ankle
+        # held at its limit is pushed by a target beyond it: ~1 % of a trained student's
+        # joint-steps, up to 2.3 rad past), bounded where the motor saturates at the
+        # range's edge: a target further out adds no torque there. Clipped to the range
+        # itself, the stance ankle lost its torque in deep squats, and a student that
+        # tracks 100 % from the bridge's start (lockstep, `ams play --start bridge`)
+        # tracked 33 %.
+        reach = self.effort / np.maximum(policy.kp, 1e-9)
+        self.target_low, self.target_high = self.low - reach, self.high + reach
         self.model = mujoco.MjModel.from_xml_path(str(robot.mjcf_path))  # kinematics only
         self.data = mujoco.MjData(self.model)
         self.anchor = robot.body_index(policy.anchor_body)
@@ -241,7 +251,7 @@ class Controller:
         estimate = self.estimator.estimate() if self.estimator is not None else None
         action, target = p.act(obs.vector(self.reference, self.frame, anchor_rot, estimate),
                                self.clip.joint_pos[nxt], self.frame)
-        target = np.clip(target, self.low, self.high)
+        target = np.clip(target, self.target_low, self.target_high)
         self.frame, self.action = nxt, action
         if self.frame >= self.clip.frames - 1:
             self.enter(Phase.DAMPING, now, "clip finished")
