@@ -127,12 +127,41 @@ def test_the_auto_start_hands_the_policy_the_clips_first_pose_standing(runs, g1_
     """Controller and robot sim in lockstep through damping, move and hold: when the policy
     starts, the robot stands in the clip's first pose on its own feet, as a training
     episode begins (before, the band held it 3 cm above the floor, the arm 0.45 rad low)."""
+    clip = _squat_clip(g1_23)
+    sim, ctl = _auto_start(load_policy_file(runs / "student.onnx"), g1_23, clip)
+    assert ctl.events.fault is None
+    assert abs(sim.data.qpos[2] - clip.body_pos_w[0, 0, 2]) < 0.01
+    assert np.abs(sim.data.qpos[g1_23.qpos_adr] - clip.joint_pos[0]).max() < 0.1
+    assert sim.foot_forces().sum() > 0.8 * g1_23.mass_kg * 9.81
+
+
+def test_play_from_the_bridges_start_runs_its_auto_start_in_lockstep(runs):
+    """`ams play --start bridge`: the zero-action student (PD on the reference) stands
+    through the bridge's damping, move, hold and band as it does from the clip's first
+    state, scored as a bridge run; a command latency changes what it does there."""
+    args = (runs / "student_zero.onnx", runs / "lib" / "standing.npz")
+    exact = play_policy(*args)["clips"][0]
+    bridge = play_policy(*args, start="bridge")
+    late = play_policy(*args, start="bridge", latency_ms=10.0)["clips"][0]
+    clip = bridge["clips"][0]
+    assert bridge["start"] == "bridge" and bridge["estimator"] == "controller"
+    assert clip["success"] and clip["success"] == exact["success"]
+    assert clip["frames"] == exact["frames"]
+    # It starts from the band's hold, not the clip's exact state, within the start noise.
+    assert clip["g_mpjpe_mm"] != exact["g_mpjpe_mm"]
+    assert clip["g_mpjpe_mm"] < exact["g_mpjpe_mm"] + 100.0
+    assert late["g_mpjpe_mm"] != clip["g_mpjpe_mm"]
+    result = run_ams("play", args[0], "--motion", args[1], "--start", "sideways")
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 2 and len(lines) == 1 and "--start" in lines[0]
+
+
+def _auto_start(policy, robot, clip, cfg=None):
+    """Controller and robot sim in lockstep until the policy's first tick."""
     from ams.bridge.robot_sim import RobotSim, RobotSimConfig
 
-    clip = _squat_clip(g1_23)
-    policy = load_policy_file(runs / "student.onnx")
-    sim = RobotSim(g1_23, RobotSimConfig())
-    ctl = Controller(policy, g1_23, clip, DeployConfig(auto_start=True))
+    sim = RobotSim(robot, RobotSimConfig())
+    ctl = Controller(policy, robot, clip, cfg or DeployConfig(auto_start=True))
     dt, k = sim.model.opt.timestep, 0
     decimation = round(policy.control_period_s / dt)
     state = ctl.measure(sim.fill_state(), 0.0)
@@ -140,16 +169,36 @@ def test_the_auto_start_hands_the_policy_the_clips_first_pose_standing(runs, g1_
         if k % decimation == 0:
             cmd = ctl.tick(k * dt, state)
             if ctl.phase == Phase.POLICY:
-                break
+                return sim, ctl
             sim.apply(cmd)
         sim.step()
         k += 1
         state = ctl.measure(sim.fill_state(), k * dt)
         assert k * dt < 10.0, ctl.events.transitions
-    assert ctl.events.fault is None
-    assert abs(sim.data.qpos[2] - clip.body_pos_w[0, 0, 2]) < 0.01
-    assert np.abs(sim.data.qpos[g1_23.qpos_adr] - clip.joint_pos[0]).max() < 0.1
-    assert sim.foot_forces().sum() > 0.8 * g1_23.mass_kg * 9.81
+
+
+def test_the_move_swings_the_arms_clear_of_the_hips(runs, g1_23):
+    """A first pose with the right arm behind the hip (a synthetic clip's): on the straight
+    joint-space path the lagging hand catches on the hip and the arm starts the policy far
+    short of the pose; with the arms swung out mid-move it arrives."""
+    from ams.motion.clip import clip_from_joints
+
+    joints = g1_23.default_joint_pos.copy()
+    for name, q in (("shoulder_pitch", 0.81), ("shoulder_roll", 0.15),
+                    ("shoulder_yaw", 0.25), ("elbow", 0.72)):
+        joints[g1_23.joint_names.index(f"right_{name}_joint")] = q
+    frames = 25
+    clip = clip_from_joints(g1_23, name="arm_back", fps=50.0,
+                            root_pos=np.tile(g1_23.default_root_pos, (frames, 1)),
+                            root_quat=np.tile([1.0, 0.0, 0.0, 0.0], (frames, 1)),
+                            joint_pos=np.tile(joints, (frames, 1)))
+    policy = load_policy_file(runs / "student.onnx")
+    shoulder = g1_23.qpos_adr[g1_23.joint_names.index("right_shoulder_pitch_joint")]
+    straight, _ = _auto_start(policy, g1_23, clip, DeployConfig(auto_start=True,
+                                                                 arm_swing_rad=0.0))
+    swung, _ = _auto_start(policy, g1_23, clip)
+    assert 0.81 - straight.data.qpos[shoulder] > 0.2
+    assert abs(0.81 - swung.data.qpos[shoulder]) < 0.1
 
 
 # -- two real processes on loopback ------------------------------------------------------

@@ -66,6 +66,11 @@ class DeployConfig:
     # began from; at 3× 0.7 cm and 0.07 rad, within the training's start noise, at 41 % of
     # the motors' torque limits.
     hold_stiffness: float = 3.0
+    # The arms swing out sideways by this shoulder roll at the move's midpoint: straight in
+    # joint space from the hanging pose, an arm bound for a pose behind the hip (a synthetic
+    # clip's first pose) caught its hand on the hip as it lagged its targets, and stayed
+    # 0.37 rad short of the pose into the policy's start.
+    arm_swing_rad: float = 0.3
     wait_state_s: float = 10.0  # no state at all for this long: give up
     log: Path | None = None
 
@@ -131,6 +136,10 @@ class Controller:
         self.phase = Phase.ZERO_TORQUE
         self.since = 0.0  # time the phase began
         self.move_from = self.start_pose
+        outward = {"left_shoulder_roll_joint": 1.0, "right_shoulder_roll_joint": -1.0}
+        arms = [n for n in outward if n in policy.joint_names]
+        self.shoulder_roll = [policy.joint_names.index(n) for n in arms]
+        self.outward = np.array([outward[n] for n in arms])
         self.frame = 0
         self.action = np.zeros(len(policy.joint_names))
         self.reference: Reference | None = None
@@ -189,6 +198,13 @@ class Controller:
         k = self.cfg.hold_stiffness
         return self.policy.kp * k, self.policy.kd * np.sqrt(k)
 
+    # -- the move to the start pose -------------------------------------------------------
+    def move_pose(self, s: float) -> np.ndarray:
+        """The pose a fraction ``s`` (smoothed) of the way, the arms swung out mid-way."""
+        q = self.move_from + s * (self.start_pose - self.move_from)
+        q[self.shoulder_roll] += self.outward * self.cfg.arm_swing_rad * np.sin(np.pi * s)
+        return np.clip(q, self.low, self.high)
+
     # -- one tick -------------------------------------------------------------------------
     def tick(self, now: float, state: Measured | None) -> np.ndarray:
         """The command for this control period."""
@@ -209,8 +225,7 @@ class Controller:
         if self.phase == Phase.MOVE:
             s = min((now - self.since) / self.cfg.move_s, 1.0)
             s = s * s * (3 - 2 * s)  # smooth start and stop
-            kp, kd = self._hold_gains()
-            return self.command(self.move_from + s * (self.start_pose - self.move_from), kp, kd)
+            return self.command(self.move_pose(s), *self._hold_gains())
         if self.phase == Phase.HOLD:
             return self.command(self.start_pose, *self._hold_gains())
         if self.phase == Phase.POLICY and state is not None:

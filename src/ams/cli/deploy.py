@@ -48,13 +48,18 @@ def play(
         "--latency-ms", help="Command latency: each period's new PD targets act this late "
                              "(a multiple of the physics step, below the control period); "
                              "over DDS at least one step.")] = 0.0,
+    start: Annotated[str, typer.Option(
+        help="exact: each clip from its first state (the training's start); bridge: as "
+             "ams deploy --auto-start on ams robot sim (damping, the move to the clip's "
+             "first pose and the hold on the lowering band, then the policy), the "
+             "controller and the robot sim on one simulated clock, no DDS.")] = "exact",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Sim2sim in MuJoCo from the ONNX file alone (onnxruntime, no torch): each clip from
     frame 0 with the paper's metrics, as ams eval reports them."""
     from ams.deploy.run import play_policy
 
-    result = play_policy(policy, motion, out, split, estimator, latency_ms)
+    result = play_policy(policy, motion, out, split, estimator, latency_ms, start)
     if as_json:
         print(json.dumps(result))
         return

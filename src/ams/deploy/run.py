@@ -15,13 +15,19 @@ from ams.motion.clip import load_clip
 from ams.motion.library import Library
 from ams.robot import load_robot
 
+STARTS = ("exact", "bridge")
+
 
 def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
                 split: str | None = None, estimator: str = "perfect",
-                latency_ms: float = 0.0) -> dict:
+                latency_ms: float = 0.0, start: str = "exact") -> dict:
     """Metrics per clip and over all of them (the layout of ``ams eval``'s groups);
     ``estimator``: a base-state policy's (ams.deploy.play.ESTIMATORS); ``latency_ms``:
-    the command latency (Player)."""
+    the command latency (Player); ``start``: ``exact``, each clip from its first state,
+    or ``bridge``, the bridge's auto start and controller in lockstep
+    (ams.bridge.lockstep), where a base-state policy runs on the controller's filter."""
+    if start not in STARTS:
+        raise AmsError(f"--start must be one of {', '.join(STARTS)}, got {start!r}")
     policy = load_policy_file(policy_path)
     robot = load_robot(policy.robot)
     if motion.is_dir():
@@ -39,12 +45,19 @@ def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
         if abs(clip.fps * policy.control_period_s - 1.0) > 1e-6:
             raise AmsError(f"{clip.name}: {clip.fps:g} fps, the policy runs at "
                            f"{1 / policy.control_period_s:g} Hz")
-    metrics = [evaluate_rollout(play_clip(player, clip, s)) for clip, s in clips]
+    if start == "bridge":
+        from ams.bridge.lockstep import bridge_rollout
+
+        metrics = [bridge_rollout(policy, robot, clip, s, latency_ms) for clip, s in clips]
+        estimator = "controller"
+    else:
+        metrics = [evaluate_rollout(play_clip(player, clip, s)) for clip, s in clips]
     rows: list[dict] = [{"name": m.name, "split": m.split, "success": m.success,
                          "frames": m.frames, "g_mpjpe_mm": m.g_mpjpe_mm,
-                         "mpjpe_mm": m.mpjpe_mm} for m in metrics]
+                         "mpjpe_mm": m.mpjpe_mm, "failure_cause": m.failure_cause}
+                        for m in metrics]
     result = {"policy": str(policy_path), "motions": str(motion), "estimator": estimator,
-              "latency_ms": latency_ms,
+              "latency_ms": latency_ms, "start": start,
               "groups": by_split(metrics), "clips": rows}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
