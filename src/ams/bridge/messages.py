@@ -141,7 +141,15 @@ class Link:
 
     def __init__(self, domain: int, interface: str, write_topic: str, write_type: type,
                  read_topic: str, read_type: type):
-        from cyclonedds.core import Policy, Qos
+        from cyclonedds.core import (
+            InstanceState,
+            Policy,
+            Qos,
+            ReadCondition,
+            SampleState,
+            ViewState,
+            WaitSet,
+        )
         from cyclonedds.domain import Domain, DomainParticipant
         from cyclonedds.pub import DataWriter
         from cyclonedds.sub import DataReader
@@ -150,8 +158,9 @@ class Link:
         self.domain = Domain(domain, dds.loopback_config(interface))
         self.participant = DomainParticipant(domain)
         # Best effort: a late command or state is worth nothing. The reader keeps what
-        # arrived between two polls (a 50 Hz controller reads ~4 states of 200 Hz each time)
-        # so that each is CRC-checked and counted; the newest valid one is used.
+        # arrived between two takes (the controller takes states as they arrive, but a
+        # busy period can leave several) so that each is CRC-checked and counted; the
+        # newest valid one is used.
         self.writer = DataWriter(self.participant, Topic(self.participant, write_topic,
                                                          write_type),
                                  qos=Qos(Policy.Reliability.BestEffort,
@@ -160,9 +169,7 @@ class Link:
                                                          read_type),
                                  qos=Qos(Policy.Reliability.BestEffort,
                                          Policy.History.KeepLast(64)))
-
-        from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
-
+        # wait() wakes when a sample is there to take.
         self.waitset = WaitSet(self.participant)
         self.waitset.attach(ReadCondition(self.reader, SampleState.Any | ViewState.Any
                                           | InstanceState.Any))
