@@ -65,7 +65,7 @@ def test_every_kernel_of_a_step_runs_on_the_env_device(g1_23: Robot, randomized:
     out = kernels.evaluate(spec, raw, commanded.episode, adaptive, proposal, draws, True)
     observed_out = kernels.observe(spec, raw, out.restart.episode, fresh, observed)
     restarted = kernels.restart(spec, fresh, episode.motion, episode.frame, uniform,
-                                episode)
+                                episode, fresh)
     results = [commanded, out, observed_out, restarted,
                kernels.context(spec, raw, episode)]
     found = [t for result in results for t in tensors(result)]

@@ -13,7 +13,7 @@ from ams.task.config import task_preset
 from ams.task.env import TrackingEnv
 from ams.task.episode import EpisodeState
 
-from .conftest import standing_clip
+from .conftest import lopsided_clip, standing_clip
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +71,8 @@ def test_restart_resets_only_the_fresh_rows(env):
     new_motion, new_frame = torch.tensor([0, 0, 1]), torch.tensor([2, 3, 4])
     episode = _episode(env, motion, frame, fill=1.0)
     half = torch.full((n, 2 + j), 0.5)  # uniform 0.5 ↦ zero noise
-    restarted = kernels.restart(spec, fresh, new_motion, new_frame, half, episode)
+    restarted = kernels.restart(spec, fresh, new_motion, new_frame, half, episode,
+                                torch.zeros(n, dtype=torch.bool))
     new = restarted.episode
     assert new.motion.tolist() == [0, 1, 1] and new.frame.tolist() == [2, 8, 4]
     for row, kept in enumerate((~fresh).tolist()):
@@ -85,6 +86,42 @@ def test_restart_resets_only_the_fresh_rows(env):
     torch.testing.assert_close(restarted.qpos[:, :3].float(), spec.bank.root_pos_w[i])
     torch.testing.assert_close(restarted.qpos[:, 7:].float(), spec.bank.joint_pos[i])
     assert restarted.qvel.shape == (n, 6 + j)
+
+
+def test_a_share_of_starts_begins_at_frame_0_at_rest_and_the_others_keep_their_draws(g1_23):
+    clips = [lopsided_clip(g1_23), standing_clip(g1_23, frames=30)]
+    plain = TrackingEnv(task_preset("ams"), g1_23, clips, 8, seed=0)
+    cfg = task_preset("ams")
+    cfg.command = dataclasses.replace(cfg.command, rest_start_share=0.25)
+    shared = TrackingEnv(cfg, g1_23, clips, 8, seed=0)
+    motion = torch.tensor([0, 1, 0, 1, 0, 1, 0, 0])
+    u_bin = torch.tensor([0.0, 0.1, 0.24, 0.25, 0.4, 0.7, 0.9, 0.99])
+    u_frame = torch.linspace(0.05, 0.95, 8)
+    before, none_at_rest = kernels.start_frame(plain.spec, motion, u_bin, u_frame,
+                                               plain.adaptive)
+    assert not none_at_rest.any()  # without the share: the bins' own frames, untouched
+    assert torch.equal(before, plain.bank.start_frame(
+        motion, u_bin, u_frame, plain.adaptive.start_probs, plain.adaptive.start_bin_frames))
+    frame, at_rest = kernels.start_frame(shared.spec, motion, u_bin, u_frame, shared.adaptive)
+    assert at_rest.tolist() == [True] * 3 + [False] * 5
+    assert torch.all(frame[:3] == 0)
+    rescaled = (u_bin[3:] - 0.25) / 0.75
+    assert torch.equal(frame[3:], shared.bank.start_frame(
+        motion[3:], rescaled, u_frame[3:], shared.adaptive.start_probs,
+        shared.adaptive.start_bin_frames))
+    # The moving clip's rows: still where at rest, moving as the reference where not.
+    episode = _episode(shared, motion, frame)
+    half = torch.full((8, 2 + shared.num_actions), 0.5)  # uniform 0.5 ↦ zero noise
+    restarted = kernels.restart(shared.spec, torch.ones(8, dtype=torch.bool), motion, frame,
+                                half, episode, at_rest)
+    i = shared.bank.flat_index(motion, frame)
+    assert torch.all(restarted.qvel[at_rest] == 0)
+    moving = restarted.qvel[6:, 6:].float()
+    assert moving.abs().max() > 0.1
+    torch.testing.assert_close(moving, shared.bank.joint_vel[i[6:]])
+    torch.testing.assert_close(restarted.qpos[:, 7:].float(), shared.bank.joint_pos[i])
+    for env in (plain, shared):
+        env.close()
 
 
 def test_evaluate_times_out_at_the_clips_last_frame(env):

@@ -195,3 +195,40 @@ def test_the_training_evaluation_stops_after_failures_with_the_same_metrics(g1_2
     assert [evaluate_rollout(r).success for r in full] == [True, False, False]
     assert len(short[0].body_pos) == short[0].clip_frames  # the tracked clip is whole
     assert len(short[2].body_pos) < len(full[2].body_pos)  # the longest stopped early
+
+
+def test_an_evaluation_from_rest_starts_each_clip_standing_still(g1_23):
+    """`ams eval --start rest`: the clip's first pose with no velocity (where a deployed
+    policy takes over), not the clip's moving first state: an arm swinging at 3 rad/s
+    from frame 0 lags its reference from rest."""
+    import torch
+
+    from ams.evaluate.rollout import run_rollouts
+    from ams.learn.config import train_config
+    from ams.motion.clip import clip_from_joints
+
+    frames = 25
+    t = np.arange(frames)[:, None] / 50.0
+    joints = np.tile(g1_23.default_joint_pos, (frames, 1))
+    arm = g1_23.joint_names.index("left_shoulder_pitch_joint")
+    joints[:, arm] -= 3.0 * t[:, 0]
+    clip = clip_from_joints(g1_23, name="swing", fps=50.0,
+                            root_pos=np.tile(g1_23.default_root_pos, (frames, 1)),
+                            root_quat=np.tile([1.0, 0.0, 0.0, 0.0], (frames, 1)),
+                            joint_pos=joints)
+    task = train_config().task
+
+    def make_policy(obs, n):  # zero residual actions: PD targets are the clip's joints
+        return lambda o: torch.zeros(1, n)
+
+    adr = g1_23.model.jnt_qposadr[g1_23.model.joint("left_shoulder_pitch_joint").id]
+    lag = {}
+    for at_rest in (False, True):
+        rollout, = run_rollouts(task, [clip], ["train"], make_policy, at_rest=at_rest)
+        lag[at_rest] = rollout.qpos[0, adr] - joints[1, arm]  # after the first step
+    # Moving from the start the arm keeps up within 0.01 rad (measured 0.008); from rest
+    # it is ~0.057 behind (it swings −, so behind is +): a 20-ms step at 3 rad/s is 0.06.
+    assert abs(lag[False]) < 0.02 and lag[True] > 0.04
+    bad = run_ams("eval", "--policy", "nowhere", "--motions", "nowhere", "--out", "x",
+                  "--start", "standing")
+    assert bad.returncode == 2 and "--start must be one of exact, rest" in bad.stderr

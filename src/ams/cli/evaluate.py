@@ -37,6 +37,9 @@ def eval_command(
     latency_ms: Annotated[float, typer.Option(
         "--latency-ms", help="Command latency of every rollout, as ams play's (default: "
                              "none, whatever the policy trained with).")] = 0.0,
+    start: Annotated[str, typer.Option(
+        help="exact: each clip from its first state (the paper's rule); rest: from its "
+             "first pose standing still, as a deployed policy takes over")] = "exact",
 ) -> None:
     """Evaluate a policy with the paper's metrics per split (MoCap, Synthetic, All, OOD)."""
     import torch
@@ -49,7 +52,7 @@ def eval_command(
     evaluate_policy(policy, motions, out, split, randomize, save_rollouts, seed or 0,
                     checkpoint, runtime=Runtime(backend=backend or "cpu",
                                                 device=device or "cpu"),
-                    latency_ms=latency_ms)
+                    latency_ms=latency_ms, start=start)
     print(render(table_rows([out]))["md"], end="")
     console.print(f"metrics in {out / 'metrics.json'}, per motion in {out / 'per_motion.csv'}")
 

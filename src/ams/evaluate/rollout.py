@@ -43,12 +43,13 @@ def evaluation_task(task: TaskConfig, randomize: bool, latency_substeps: int = 0
 def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
                  make_policy: Callable[[dict, int], Callable], randomize: bool = False,
                  batch: int = 32, seed: int = 0, runtime: Runtime | None = None,
-                 stop_after_failure: bool = False, latency_substeps: int = 0
-                 ) -> list[Rollout]:
+                 stop_after_failure: bool = False, latency_substeps: int = 0,
+                 at_rest: bool = False) -> list[Rollout]:
     """One rollout per clip; ``make_policy(example_obs, num_actions)`` builds the policy.
     ``stop_after_failure``: a rollout's arrays may end FALL_WINDOW_S after its failure
     frame instead of at the clip's end (module docstring); ``Rollout.clip_frames`` keeps
-    the clip's length."""
+    the clip's length. ``at_rest``: each clip starts from its first pose standing still
+    (where a deployed policy takes over), not moving as the clip does."""
     robot = load_robot(task.robot)
     cfg = evaluation_task(task, randomize, latency_substeps)
     rollouts: list[Rollout] = []
@@ -58,7 +59,7 @@ def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
         env = TrackingEnv(cfg, robot, group, len(group), seed=seed, runtime=runtime)
         env.keep_context, env.score = True, False
         ids = torch.arange(len(group))
-        obs = env.reset_to(ids, ids, torch.zeros_like(ids))
+        obs = env.reset_to(ids, ids, torch.zeros_like(ids), at_rest=at_rest)
         policy = policy or make_policy(obs, env.num_actions)
         lengths = env.bank.lengths.cpu()
         clip_frames = (lengths - 1).numpy()  # steps 1..T-1 are compared with frames 1..T-1

@@ -24,6 +24,7 @@ from ams.robot import load_robot
 from ams.robot.model import latency_substeps
 from ams.task.config import Runtime
 
+EVAL_STARTS = ("exact", "rest")
 PER_MOTION_FIELDS = ("name", "source", "split", "success", "frames", "g_mpjpe_mm", "mpjpe_mm",
                      "contact_mismatch_pct", "slippage_m_s", "failure_cause")
 
@@ -31,9 +32,13 @@ PER_MOTION_FIELDS = ("name", "source", "split", "success", "frames", "g_mpjpe_mm
 def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | None = None,
                     randomize: bool = False, save_rollouts: bool = False, seed: int = 0,
                     checkpoint: str = "latest", runtime: Runtime | None = None,
-                    latency_ms: float = 0.0) -> dict:
+                    latency_ms: float = 0.0, start: str = "exact") -> dict:
     """``checkpoint``: the run's ``latest`` state, its ``best`` frame-0 evaluation or an
-    iteration number; ``latency_ms``: every rollout's command latency (ams play's)."""
+    iteration number; ``latency_ms``: every rollout's command latency (ams play's);
+    ``start``: each clip from its first state (``exact``, the paper's rule) or from its
+    first pose at rest (``rest``, as a deployed policy starts)."""
+    if start not in EVAL_STARTS:
+        raise AmsError(f"--start must be one of {', '.join(EVAL_STARTS)}, got {start!r}")
     rundir = RunDir(policy_run)
     meta = rundir.read_config()
     rundir.checkpoint_path(checkpoint)  # a missing one is an error before anything is written
@@ -53,13 +58,14 @@ def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | Non
         return loaded[-1]
 
     rollouts = run_rollouts(task, clips, splits, make_policy, randomize, seed=seed,
-                            runtime=runtime, latency_substeps=latency)
+                            runtime=runtime, latency_substeps=latency,
+                            at_rest=start == "rest")
     results = [evaluate_rollout(r) for r in rollouts]
     summary = {
         "policy": str(policy_run.resolve()), "kind": meta["kind"],
         "preset": meta["train"]["preset"], "motions": str(motions.resolve()),
         "split": split or "all", "randomize": randomize, "seed": seed,
-        "latency_ms": latency_ms,
+        "latency_ms": latency_ms, "start": start,
         "checkpoint": checkpoint, "iteration": loaded[0].iteration,
         "failed_rollouts": "errors counted up to and including the failure frame",
         "groups": by_split(results),

@@ -64,9 +64,20 @@ class CommandConfig:
     # the decimation). Over DDS a command computed from a state lands at least one physics
     # step later (README, Deployment). (0, 0): none, as MuJoCo steps it.
     latency_substeps: tuple[int, int] = (0, 0)
+    # The share of episode starts at frame 0 of their clip with the robot at rest (zero
+    # root and joint velocities), where a deployed policy takes over from the held pose;
+    # the others start on the clip's own state at a frame the start bins draw. A clip that
+    # starts mid-motion (CMU 01_03's first frame has joints at 6.3 rad/s) is otherwise
+    # never met from rest in training. 0: none.
+    rest_start_share: float = 0.0
 
     def __post_init__(self) -> None:
         check_choice("command.action_offset", self.action_offset, ACTION_OFFSETS)
+        if not 0.0 <= self.rest_start_share < 1.0:
+            from ams.errors import AmsError
+
+            raise AmsError("task.command.rest_start_share must be in [0, 1), got "
+                           f"{self.rest_start_share}")
         low, high = (int(x) for x in self.latency_substeps)
         if not 0 <= low <= high:
             from ams.errors import AmsError

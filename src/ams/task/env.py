@@ -162,30 +162,32 @@ class TrackingEnv:
         motion = torch.multinomial(adaptive.sampling_probs, self.num_envs, replacement=True,
                                    generator=self.generator)
         u = torch.rand(2, self.num_envs, generator=self.generator, device=self.device)
-        frame = self.bank.start_frame(motion, u[0], u[1], adaptive.start_probs,
-                                      adaptive.start_bin_frames)
-        return self._start(ids, motion, frame)
+        frame, at_rest = kernels.start_frame(self.spec, motion, u[0], u[1], adaptive)
+        return self._start(ids, motion, frame, at_rest)
 
-    def reset_to(self, ids: torch.Tensor, motion: torch.Tensor, frame: torch.Tensor
-                 ) -> dict[str, torch.Tensor]:
-        """Start the given environments on (motion, frame), e.g. frame 0 for evaluation;
-        returns the observations of all environments."""
+    def reset_to(self, ids: torch.Tensor, motion: torch.Tensor, frame: torch.Tensor,
+                 at_rest: bool = False) -> dict[str, torch.Tensor]:
+        """Start the given environments on (motion, frame), e.g. frame 0 for evaluation,
+        moving as the reference does or ``at_rest``; returns the observations of all
+        environments."""
         dev = self.device
         ids = torch.as_tensor(ids, device=dev)
         full_motion, full_frame = self.episode.motion.clone(), self.episode.frame.clone()
         full_motion[ids] = torch.as_tensor(motion, device=dev)
         full_frame[ids] = torch.as_tensor(frame, device=dev)
-        return self._observe(self._start(ids, full_motion, full_frame))
+        rest = torch.full((self.num_envs,), at_rest, dtype=torch.bool, device=dev)
+        return self._observe(self._start(ids, full_motion, full_frame, rest))
 
-    def _start(self, ids: torch.Tensor, motion: torch.Tensor, frame: torch.Tensor
-               ) -> torch.Tensor:
+    def _start(self, ids: torch.Tensor, motion: torch.Tensor, frame: torch.Tensor,
+               at_rest: torch.Tensor) -> torch.Tensor:
         """Put the ``ids`` environments (on the env's device) on rows ``ids`` of
-        (motion, frame) (N,)."""
+        (motion, frame, at_rest) (N,)."""
         fresh = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         fresh[ids] = True
         uniform = torch.rand(self.num_envs, 2 + self.num_actions, generator=self.generator,
                              device=self.device)
-        restarted = self._restart(self.spec, fresh, motion, frame, uniform, self.episode)
+        restarted = self._restart(self.spec, fresh, motion, frame, uniform, self.episode,
+                                  at_rest)
         self.episode = restarted.episode
         self._reset_simulation(ids.cpu().numpy(), restarted.qpos, restarted.qvel)
         return fresh

@@ -240,9 +240,8 @@ def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], episode: EpisodeStat
                        error_max=torch.maximum(episode.error_max, ctx.body_deviation))
     finished = torch.stack([motion.float(), terminated.float(), advanced.error_sum,
                             advanced.error_max, episode_step.float(), frame.float()], dim=1)
-    start = spec.bank.start_frame(proposal, draws[:, 0], draws[:, 1], adaptive.start_probs,
-                                  adaptive.start_bin_frames)
-    restarted = restart(spec, dones, proposal, start, draws[:, 2:], advanced)
+    start, at_rest = start_frame(spec, proposal, draws[:, 0], draws[:, 1], adaptive)
+    restarted = restart(spec, dones, proposal, start, draws[:, 2:], advanced, at_rest)
     return Evaluation(
         context=ctx if keep_context else None, rewards=scored.total, terms=scored.terms,
         errors=scored.errors, rules=rules, terminated=terminated,
@@ -261,10 +260,26 @@ def observe(spec: StepSpec, raw: tuple[torch.Tensor, ...], episode: EpisodeState
     return observations(spec, context(spec, raw, episode), episode, fresh, randomization)
 
 
+def start_frame(spec: StepSpec, motion: torch.Tensor, uniform_bin: torch.Tensor,
+                uniform_frame: torch.Tensor, adaptive: AdaptiveState
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each row's start frame and whether it starts at rest: a ``rest_start_share`` of
+    the bin draws below the share start at frame 0 at rest, the rest (rescaled to [0, 1),
+    so a share of 0 leaves every draw as it was) pick a frame by the adaptive start bins."""
+    share = spec.cfg.command.rest_start_share
+    at_rest = uniform_bin < share
+    frame = spec.bank.start_frame(motion, ((uniform_bin - share) / (1.0 - share)).clamp(min=0),
+                                  uniform_frame, adaptive.start_probs,
+                                  adaptive.start_bin_frames)
+    return torch.where(at_rest, torch.zeros_like(frame), frame), at_rest
+
+
 def restart(spec: StepSpec, fresh: torch.Tensor, new_motion: torch.Tensor,
-            new_frame: torch.Tensor, uniform: torch.Tensor, episode: EpisodeState) -> Restart:
+            new_frame: torch.Tensor, uniform: torch.Tensor, episode: EpisodeState,
+            at_rest: torch.Tensor) -> Restart:
     """Reference state initialisation of the ``fresh`` environments: the reference's root
-    and joints at (new_motion, new_frame), with noise from ``uniform`` draws in [0, 1)
+    and joints at (new_motion, new_frame), moving as the reference does or, on the
+    ``at_rest`` rows, still, with noise from ``uniform`` draws in [0, 1)
     mapped to [-1, 1] and scaled by the config on root xy (columns 0-1) and joints (the
     rest), and their episode buffers cleared (step counter, actions, queue, error
     statistics; the history is `observe`'s, which sees the fresh rows)."""
@@ -280,7 +295,8 @@ def restart(spec: StepSpec, fresh: torch.Tensor, new_motion: torch.Tensor,
                            spec.joint_limits[:, 1])
     qpos = torch.cat([root_pos, root_quat, joints], dim=1).double()
     ang_local = rotate_inverse(quat_to_matrix(root_quat), bank.root_ang_vel_w[i])
-    qvel = torch.cat([bank.root_lin_vel_w[i], ang_local, bank.joint_vel[i]], dim=1).double()
+    qvel = torch.cat([bank.root_lin_vel_w[i], ang_local, bank.joint_vel[i]], dim=1)
+    qvel = (qvel * (~at_rest).float()[:, None]).double()
     keep = (~fresh).float()
     return Restart(qpos=qpos, qvel=qvel, episode=replace(
         episode, motion=torch.where(fresh, new_motion, episode.motion),
