@@ -158,23 +158,14 @@ def test_play_from_the_bridges_start_runs_its_auto_start_in_lockstep(runs):
 
 def _auto_start(policy, robot, clip, cfg=None):
     """Controller and robot sim in lockstep until the policy's first tick."""
+    from ams.bridge.lockstep import run_lockstep
     from ams.bridge.robot_sim import RobotSim, RobotSimConfig
 
     sim = RobotSim(robot, RobotSimConfig())
     ctl = Controller(policy, robot, clip, cfg or DeployConfig(auto_start=True))
-    dt, k = sim.model.opt.timestep, 0
-    decimation = round(policy.control_period_s / dt)
-    state = ctl.measure(sim.fill_state(), 0.0)
-    while True:
-        if k % decimation == 0:
-            cmd = ctl.tick(k * dt, state)
-            if ctl.phase == Phase.POLICY:
-                return sim, ctl
-            sim.apply(cmd)
-        sim.step()
-        k += 1
-        state = ctl.measure(sim.fill_state(), k * dt)
-        assert k * dt < 10.0, ctl.events.transitions
+    run_lockstep(ctl, sim, limit_s=10.0, until=Phase.POLICY)
+    assert ctl.phase == Phase.POLICY, ctl.events.transitions
+    return sim, ctl
 
 
 def test_the_move_swings_the_arms_clear_of_the_hips(runs, g1_23):

@@ -13,7 +13,7 @@ from collections import deque
 import numpy as np
 
 from ams.bridge.controller import Controller, DeployConfig, Phase
-from ams.bridge.robot_sim import RobotSim, RobotSimConfig
+from ams.bridge.robot_sim import Recording, RobotSim, RobotSimConfig
 from ams.bridge.score import score_run
 from ams.deploy.policy_file import PolicyFile
 from ams.evaluate.metrics import RolloutMetrics
@@ -37,29 +37,40 @@ def bridge_rollout(policy: PolicyFile, robot: Robot, clip: Clip, split: str = "t
     ctl = Controller(policy, robot, clip, cfg)
     sim = RobotSim(robot, sim_cfg or RobotSimConfig())
     dt = sim.model.opt.timestep
-    decimation = round(policy.control_period_s / dt)
-    latency_steps = latency_substeps(latency_ms, dt, decimation)
+    latency_steps = latency_substeps(latency_ms, dt, round(policy.control_period_s / dt))
     limit_s = (cfg.damping_s + cfg.move_s + cfg.hold_s + cfg.end_s
                + clip.frames / clip.fps + SLACK_S)
-    times, bodies, forces = [], [], []
+    recording = Recording()
+    run_lockstep(ctl, sim, latency_steps, limit_s, recording=recording)
+    events = ctl.events
+    summary = {"policy_ticks": events.policy_ticks, "yaw": events.yaw, "fault": events.fault}
+    metrics = score_run(recording.arrays(), summary, clip, robot.body_names,
+                        policy.body_names, robot.foot_bodies)
+    return dataclasses.replace(metrics, split=split)
+
+
+def run_lockstep(ctl: Controller, sim: RobotSim, latency_steps: int = 0,
+                 limit_s: float = float("inf"), until: Phase = Phase.DONE,
+                 recording: Recording | None = None) -> None:
+    """The controller ticking once a period on the sim's clock, each command acting
+    ``latency_steps`` physics steps after the state it answers, until the controller
+    enters ``until`` (before that tick's command acts) or ``limit_s`` simulated seconds
+    pass; ``recording`` keeps each step's bodies and foot forces."""
+    dt = sim.model.opt.timestep
+    decimation = round(ctl.policy.control_period_s / dt)
     pending: deque[tuple[int, np.ndarray]] = deque()  # (step it acts from, command)
     state = ctl.measure(sim.fill_state(), 0.0)
     k = 0
-    while ctl.phase != Phase.DONE and k * dt < limit_s:
+    while k * dt < limit_s:
         if k % decimation == 0:
-            pending.append((k + latency_steps, ctl.tick(k * dt, state)))
+            command = ctl.tick(k * dt, state)
+            if ctl.phase == until:
+                return
+            pending.append((k + latency_steps, command))
         while pending and pending[0][0] <= k:
             sim.apply(pending.popleft()[1])
         sim.step()
         k += 1
-        times.append(k * dt)
-        bodies.append(sim.data.xpos[1:].copy())
-        forces.append(sim.foot_forces())
+        if recording is not None:
+            recording.add(k * dt, sim)
         state = ctl.measure(sim.fill_state(), k * dt)
-    events = ctl.events
-    summary = {"policy_ticks": events.policy_ticks, "yaw": events.yaw, "fault": events.fault}
-    record = {"time": np.array(times), "body_pos": np.stack(bodies),
-              "foot_force": np.stack(forces)}
-    metrics = score_run(record, summary, clip, robot.body_names, policy.body_names,
-                        robot.foot_bodies)
-    return dataclasses.replace(metrics, split=split)

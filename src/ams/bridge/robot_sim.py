@@ -159,6 +159,26 @@ class RobotSim:
         return np.linalg.norm(self.data.cfrc_ext[self.feet, 3:], axis=-1)
 
 
+class Recording:
+    """What a robot-sim run keeps for its score (ams.bridge.score): each physics step's
+    time, the bodies' positions and the feet's contact forces."""
+
+    def __init__(self) -> None:
+        self.times: list[float] = []
+        self.bodies: list[np.ndarray] = []
+        self.forces: list[np.ndarray] = []
+
+    def add(self, now: float, sim: RobotSim) -> None:
+        self.times.append(now)
+        self.bodies.append(sim.data.xpos[1:].copy())
+        self.forces.append(sim.foot_forces())
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The record's arrays, as `ams robot sim --record` writes them (but the names)."""
+        return {"time": np.array(self.times), "body_pos": np.stack(self.bodies),
+                "foot_force": np.stack(self.forces)}
+
+
 def run_robot_sim(robot: Robot, cfg: RobotSimConfig, progress=print) -> dict:
     """Serve the robot in real time until the duration ends or SIGINT/SIGTERM; a summary."""
     from ams.bridge import messages
@@ -175,7 +195,7 @@ def run_robot_sim(robot: Robot, cfg: RobotSimConfig, progress=print) -> dict:
     signal.signal(signal.SIGINT, on_signal)
     dt = sim.model.opt.timestep
     counts = {"commands": 0, "crc_dropped": 0, "states": 0, "late_steps": 0}
-    times, bodies, forces = [], [], []
+    recording = Recording()
     progress(f"robot sim: {robot.name}, domain {cfg.domain} on {cfg.interface}, "
              f"{1 / dt:.0f} Hz, motor map {cfg.motor_map}")
     start = time.monotonic()
@@ -197,9 +217,7 @@ def run_robot_sim(robot: Robot, cfg: RobotSimConfig, progress=print) -> dict:
         counts["states"] += 1
         now = time.monotonic()
         if cfg.record is not None:
-            times.append(now)
-            bodies.append(sim.data.xpos[1:].copy())
-            forces.append(sim.foot_forces())
+            recording.add(now, sim)
         if cfg.duration_s is not None and now - start >= cfg.duration_s:
             break
         deadline += dt
@@ -216,8 +234,7 @@ def run_robot_sim(robot: Robot, cfg: RobotSimConfig, progress=print) -> dict:
     simulated = sim.data.time - sim_start
     summary = {**counts, "seconds": elapsed, "state_hz": counts["states"] / max(elapsed, 1e-9),
                "real_time_factor": simulated / max(elapsed, 1e-9), "lost_s": lost}
-    if cfg.record is not None and times:
+    if cfg.record is not None and recording.times:
         with atomic_write(cfg.record) as handle:
-            np.savez(handle, time=np.array(times), body_pos=np.stack(bodies),
-                     foot_force=np.stack(forces), body_names=np.array(robot.body_names))
+            np.savez(handle, **recording.arrays(), body_names=np.array(robot.body_names))
     return summary
