@@ -236,5 +236,7 @@ def run_robot_sim(robot: Robot, cfg: RobotSimConfig, progress=print) -> dict:
                "real_time_factor": simulated / max(elapsed, 1e-9), "lost_s": lost}
     if cfg.record is not None and recording.times:
         with atomic_write(cfg.record) as handle:
-            np.savez(handle, **recording.arrays(), body_names=np.array(robot.body_names))
+            arrays = recording.arrays()
+            np.savez(handle, time=arrays["time"], body_pos=arrays["body_pos"],
+                     foot_force=arrays["foot_force"], body_names=np.array(robot.body_names))
     return summary
