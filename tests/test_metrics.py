@@ -221,11 +221,10 @@ def test_an_evaluation_from_rest_starts_each_clip_standing_still(g1_23):
     def make_policy(obs, n):  # zero residual actions: PD targets are the clip's joints
         return lambda o: torch.zeros(1, n)
 
-    adr = g1_23.model.jnt_qposadr[g1_23.model.joint("left_shoulder_pitch_joint").id]
     lag = {}
     for at_rest in (False, True):
         rollout, = run_rollouts(task, [clip], ["train"], make_policy, at_rest=at_rest)
-        lag[at_rest] = rollout.qpos[0, adr] - joints[1, arm]  # after the first step
+        lag[at_rest] = rollout.qpos[0, g1_23.qpos_adr[arm]] - joints[1, arm]  # after the first step
     # Moving from the start the arm keeps up within 0.01 rad (measured 0.008); from rest
     # it is ~0.057 behind (it swings −, so behind is +): a 20-ms step at 3 rad/s is 0.06.
     assert abs(lag[False]) < 0.02 and lag[True] > 0.04

@@ -14,6 +14,7 @@ from ams.evaluate.metrics import by_split, evaluate_rollout
 from ams.motion.clip import load_clip
 from ams.motion.library import Library
 from ams.robot import load_robot
+from ams.task.config import check_choice
 
 STARTS = ("exact", "bridge")
 
@@ -26,8 +27,7 @@ def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
     the command latency (Player); ``start``: ``exact``, each clip from its first state,
     or ``bridge``, the bridge's auto start and controller in lockstep
     (ams.bridge.lockstep), where a base-state policy runs on the controller's filter."""
-    if start not in STARTS:
-        raise AmsError(f"--start must be one of {', '.join(STARTS)}, got {start!r}")
+    check_choice("--start", start, STARTS)
     policy = load_policy_file(policy_path)
     robot = load_robot(policy.robot)
     if motion.is_dir():

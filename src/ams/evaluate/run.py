@@ -22,7 +22,7 @@ from ams.learn.rundir import RunDir
 from ams.motion.library import Library
 from ams.robot import load_robot
 from ams.robot.model import latency_substeps
-from ams.task.config import Runtime
+from ams.task.config import Runtime, check_choice
 
 EVAL_STARTS = ("exact", "rest")
 PER_MOTION_FIELDS = ("name", "source", "split", "success", "frames", "g_mpjpe_mm", "mpjpe_mm",
@@ -37,8 +37,7 @@ def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | Non
     iteration number; ``latency_ms``: every rollout's command latency (ams play's);
     ``start``: each clip from its first state (``exact``, the paper's rule) or from its
     first pose at rest (``rest``, as a deployed policy starts)."""
-    if start not in EVAL_STARTS:
-        raise AmsError(f"--start must be one of {', '.join(EVAL_STARTS)}, got {start!r}")
+    check_choice("--start", start, EVAL_STARTS)
     rundir = RunDir(policy_run)
     meta = rundir.read_config()
     rundir.checkpoint_path(checkpoint)  # a missing one is an error before anything is written

@@ -72,16 +72,14 @@ class CommandConfig:
     rest_start_share: float = 0.0
 
     def __post_init__(self) -> None:
+        from ams.errors import AmsError
+
         check_choice("command.action_offset", self.action_offset, ACTION_OFFSETS)
         if not 0.0 <= self.rest_start_share < 1.0:
-            from ams.errors import AmsError
-
             raise AmsError("task.command.rest_start_share must be in [0, 1), got "
                            f"{self.rest_start_share}")
         low, high = (int(x) for x in self.latency_substeps)
         if not 0 <= low <= high:
-            from ams.errors import AmsError
-
             raise AmsError("task.command.latency_substeps must be [low, high] with "
                            f"0 <= low <= high, got {list(self.latency_substeps)}")
         self.latency_substeps = (low, high)
