@@ -225,18 +225,22 @@ def test_a_run_a_guard_stopped_is_not_tracked_end_to_end(g1_23):
     def run(last_frame: int, fault: str | None):
         ticks = [(0.02 * f, f) for f in range(last_frame)]  # the frame each command stepped
         frames = list(range(last_frame + 1))  # ... and the state after the last one
+        joints = np.clip(clip.joint_pos[frames], *g1_23.joint_limits.T)
+        joints[-1, ankle] = g1_23.joint_limits[ankle, 1] + 0.07  # the guard's reading
         record = {"time": 0.02 * np.array(frames, dtype=float),
                   "body_pos": clip.body_pos_w[frames],
-                  "foot_force": np.full((len(frames), 2), 300.0)}
+                  "foot_force": np.full((len(frames), 2), 300.0), "joint_pos": joints}
         summary = {"policy_ticks": ticks, "yaw": 0.0, "fault": fault}
         return score_run(record, summary, clip, g1_23.body_names, list(clip.body_names),
-                         g1_23.foot_bodies)
+                         g1_23.foot_bodies, g1_23.joint_limits)
 
+    ankle = g1_23.joint_names.index("left_ankle_pitch_joint")
     whole = run(clip.frames - 1, None)
     assert whole.success and whole.frames == clip.frames - 1 and whole.g_mpjpe_mm < 1e-3
-    stopped = run(clip.frames // 2, "tilt 1.02 rad")
-    assert not stopped.success and stopped.failure_cause == "tilt 1.02 rad"
+    stopped = run(clip.frames // 2, "joint left_ankle_pitch_joint at 0.59 rad")
+    assert not stopped.success and stopped.failure_cause.startswith("joint left_ankle")
     assert stopped.g_mpjpe_mm < 1e-3  # what it ran, it tracked
+    assert stopped.joint_overrun_rad == pytest.approx(0.07)  # the state it stopped on
 
 
 @pytest.mark.slow

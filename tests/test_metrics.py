@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from ams.evaluate.metrics import Rollout, aggregate, by_split, evaluate_rollout
+from ams.evaluate.metrics import Rollout, aggregate, by_split, evaluate_rollout, joint_overrun
 from ams.evaluate.table import render, table_rows
 
 from .conftest import run_ams
@@ -52,6 +52,22 @@ def test_a_failure_says_whether_the_robot_drifted_or_fell():
     fallen.body_pos[95:, 0, 2] = 0.1  # on the floor only 1.1 s later: a drift first
     assert evaluate_rollout(fallen).failure_cause == "drift"
     assert evaluate_rollout(_rollout()).failure_cause == ""
+
+
+def test_the_joint_overrun_is_the_farthest_past_a_range_up_to_the_failure():
+    limits = np.array([[-1.0, 1.0], [-0.5, 0.5]])
+    joints = np.zeros((50, 2))
+    joints[10, 1] = 0.58  # 0.08 past the upper stop
+    joints[20, 0] = -1.03  # 0.03 past the lower one
+    joints[40, 0] = 2.0  # past the failure frame: not counted
+    r = _rollout()
+    r.joint_overrun = joint_overrun(joints, limits)
+    assert r.joint_overrun[[0, 10, 20]] == pytest.approx([0.0, 0.08, 0.03])
+    r.body_pos = r.body_pos.copy()
+    r.body_pos[30] += [0.6, 0.0, 0.0]
+    assert evaluate_rollout(r).joint_overrun_rad == pytest.approx(0.08)
+    r.body_pos[30] -= [0.6, 0.0, 0.0]
+    assert evaluate_rollout(r).joint_overrun_rad == pytest.approx(1.0)
 
 
 def test_sliding_foot_in_contact_gives_its_speed():
@@ -134,8 +150,10 @@ def test_eval_writes_metrics_csv_and_rollouts_that_recompute(tmp_path, g1_23):
                                              str(data["split"]), data["body_pos"],
                                              data["ref_body_pos"], data["contacts"],
                                              data["ref_contacts"], data["foot_vel"],
-                                             fps=float(data["fps"])))
+                                             fps=float(data["fps"]),
+                                             joint_overrun=data["joint_overrun"]))
         assert again.g_mpjpe_mm == pytest.approx(float(row["g_mpjpe_mm"]))
+        assert again.joint_overrun_rad == pytest.approx(float(row["joint_overrun_rad"]))
         assert again.frames == int(row["frames"])
         assert again.failure_cause == row["failure_cause"]
 
@@ -231,3 +249,35 @@ def test_an_evaluation_from_rest_starts_each_clip_standing_still(g1_23):
     bad = run_ams("eval", "--policy", "nowhere", "--motions", "nowhere", "--out", "x",
                   "--start", "standing")
     assert bad.returncode == 2 and "--start must be one of exact, rest" in bad.stderr
+
+
+def test_an_evaluation_reports_how_far_a_policy_drives_a_joint_past_its_stop(g1_23):
+    """MuJoCo's joint limits give under load, a robot's stops do not (and the bridge's
+    guard stops a policy 0.05 rad past): the rollout's overrun is the recorded joints'
+    farthest excursion past the range."""
+    import torch
+
+    from ams.evaluate.rollout import run_rollouts
+    from ams.learn.config import train_config
+    from ams.motion.clip import clip_from_joints
+
+    frames = 25
+    clip = clip_from_joints(g1_23, name="stand", fps=50.0,
+                            root_pos=np.tile(g1_23.default_root_pos, (frames, 1)),
+                            root_quat=np.tile([1.0, 0.0, 0.0, 0.0], (frames, 1)),
+                            joint_pos=np.tile(g1_23.default_joint_pos, (frames, 1)))
+    ankle = g1_23.joint_names.index("left_ankle_pitch_joint")
+    overrun = {}
+    for push in (0.0, 10.0):  # residual actions: 10 drives the ankle's target far past
+        def make_policy(obs, n, push=push):
+            action = torch.zeros(1, n)
+            action[0, ankle] = push
+            return lambda o: action
+        rollout, = run_rollouts(train_config().task, [clip], ["train"], make_policy)
+        metrics = evaluate_rollout(rollout)
+        overrun[push] = metrics.joint_overrun_rad
+        q = rollout.qpos[:metrics.frames, g1_23.qpos_adr]
+        low, high = g1_23.joint_limits[:, 0], g1_23.joint_limits[:, 1]
+        assert overrun[push] == pytest.approx(max(0.0, (low - q).max(), (q - high).max()))
+    # Measured: 0 standing, 0.12 rad past the ankle's upper stop pushed (the guard: 0.05).
+    assert overrun[0.0] < 0.01 and overrun[10.0] > 0.05

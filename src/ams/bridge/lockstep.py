@@ -45,7 +45,7 @@ def bridge_rollout(policy: PolicyFile, robot: Robot, clip: Clip, split: str = "t
     events = ctl.events
     summary = {"policy_ticks": events.policy_ticks, "yaw": events.yaw, "fault": events.fault}
     metrics = score_run(recording.arrays(), summary, clip, robot.body_names,
-                        policy.body_names, robot.foot_bodies)
+                        policy.body_names, robot.foot_bodies, robot.joint_limits)
     return dataclasses.replace(metrics, split=split)
 
 

@@ -161,22 +161,24 @@ class RobotSim:
 
 class Recording:
     """What a robot-sim run keeps for its score (ams.bridge.score): each physics step's
-    time, the bodies' positions and the feet's contact forces."""
+    time, the bodies' positions, the feet's contact forces and the joints' positions."""
 
     def __init__(self) -> None:
         self.times: list[float] = []
         self.bodies: list[np.ndarray] = []
         self.forces: list[np.ndarray] = []
+        self.joints: list[np.ndarray] = []
 
     def add(self, now: float, sim: RobotSim) -> None:
         self.times.append(now)
         self.bodies.append(sim.data.xpos[1:].copy())
         self.forces.append(sim.foot_forces())
+        self.joints.append(sim.data.qpos[sim.qadr].copy())
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The record's arrays, as `ams robot sim --record` writes them (but the names)."""
         return {"time": np.array(self.times), "body_pos": np.stack(self.bodies),
-                "foot_force": np.stack(self.forces)}
+                "foot_force": np.stack(self.forces), "joint_pos": np.stack(self.joints)}
 
 
 def run_robot_sim(robot: Robot, cfg: RobotSimConfig, progress=print) -> dict:
@@ -238,5 +240,6 @@ def run_robot_sim(robot: Robot, cfg: RobotSimConfig, progress=print) -> dict:
         with atomic_write(cfg.record) as handle:
             arrays = recording.arrays()
             np.savez(handle, time=arrays["time"], body_pos=arrays["body_pos"],
-                     foot_force=arrays["foot_force"], body_names=np.array(robot.body_names))
+                     foot_force=arrays["foot_force"], joint_pos=arrays["joint_pos"],
+                     body_names=np.array(robot.body_names))
     return summary

@@ -10,14 +10,16 @@ import dataclasses
 import numpy as np
 
 from ams.deploy.observation import rotation_z
-from ams.evaluate.metrics import Rollout, RolloutMetrics, evaluate_rollout
+from ams.evaluate.metrics import Rollout, RolloutMetrics, evaluate_rollout, joint_overrun
 from ams.motion.clip import Clip
 from ams.task.config import ObservationConfig
 
 
 def score_run(record: dict, summary: dict, clip: Clip, body_names: list[str],
-              tracked: list[str], feet: tuple[str, str]) -> RolloutMetrics:
-    """``record``: the robot sim's .npz arrays; ``summary``: `run_deploy`'s summary."""
+              tracked: list[str], feet: tuple[str, str],
+              joint_limits: np.ndarray | None = None) -> RolloutMetrics:
+    """``record``: the robot sim's .npz arrays; ``summary``: `run_deploy`'s summary;
+    ``joint_limits`` (J, 2): the joint overrun from a record's ``joint_pos`` too."""
     ticks = np.array(summary["policy_ticks"], dtype=float)  # (K, 2): state time, frame
     if len(ticks) < 2:
         raise ValueError("the policy never ran: nothing to score")
@@ -37,11 +39,14 @@ def score_run(record: dict, summary: dict, clip: Clip, body_names: list[str],
     foot_pos = body[:, foot]
     foot_vel = np.diff(foot_pos, axis=0) / np.maximum(dt, 1e-6)
     threshold = ObservationConfig().contact_threshold_n
+    overrun = joint_overrun(record["joint_pos"][rows][1:], joint_limits) \
+        if joint_limits is not None and "joint_pos" in record else None
     # Frame 0 is where both start; the metrics count the frames after it, as ams play does.
     metrics = evaluate_rollout(Rollout(
         name=clip.name, source=clip.source, split="robot-sim", body_pos=body[1:, index],
         ref_body_pos=ref[1:, index], contacts=record["foot_force"][rows][1:] > threshold,
-        ref_contacts=clip.contacts[frames][1:], foot_vel=foot_vel, fps=clip.fps))
+        ref_contacts=clip.contacts[frames][1:], foot_vel=foot_vel, fps=clip.fps,
+        joint_overrun=overrun))
     if metrics.success and frames[-1] < clip.frames - 1:
         # A guard (tilt, joint range, torque, watchdog) stopped the policy before the
         # clip's end, still within 0.5 m: the clip is not tracked end to end.

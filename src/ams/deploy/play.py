@@ -18,7 +18,7 @@ from ams.deploy.layout import layout_size
 from ams.deploy.observation import Estimate, Reference, StudentObservation, quat_matrices
 from ams.deploy.policy_file import PolicyFile, check_robot
 from ams.errors import AmsError
-from ams.evaluate.metrics import Rollout
+from ams.evaluate.metrics import Rollout, joint_overrun
 from ams.motion.clip import Clip
 from ams.robot import Robot
 from ams.robot.model import derive_after_substeps, latency_substeps
@@ -143,13 +143,14 @@ class Player:
         return self._observation()
 
     # -- what evaluation records ----------------------------------------------------------
-    def record(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def record(self) -> tuple[np.ndarray, ...]:
         d, c, f = self.data, self.clip, self.frame
         pos = d.xpos[1:][self.tracked].copy()
         ref = c.body_pos_w[f, self.tracked]
         force = np.linalg.norm(d.cfrc_ext[1:][self.feet, 3:], axis=-1)
         return (pos, ref, force > CONTACT_THRESHOLD_N, c.contacts[f],
-                self._origin_velocity(self.feet))
+                self._origin_velocity(self.feet),
+                joint_overrun(d.qpos[self.qadr], self.robot.joint_limits))
 
 
 def play_clip(player: Player, clip: Clip, split: str = "train") -> Rollout:
@@ -159,8 +160,8 @@ def play_clip(player: Player, clip: Clip, split: str = "train") -> Rollout:
     for _ in range(clip.frames - 1):
         obs = player.step(obs)
         records.append(player.record())
-    pos, ref, contacts, ref_contacts, foot_vel = (np.stack(x) for x in zip(*records,
-                                                                           strict=True))
+    pos, ref, contacts, ref_contacts, foot_vel, overrun = (
+        np.stack(x) for x in zip(*records, strict=True))
     return Rollout(name=clip.name, source=clip.source, split=split, body_pos=pos,
                    ref_body_pos=ref, contacts=contacts, ref_contacts=ref_contacts,
-                   foot_vel=foot_vel, fps=clip.fps)
+                   foot_vel=foot_vel, fps=clip.fps, joint_overrun=overrun)

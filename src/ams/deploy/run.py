@@ -54,7 +54,8 @@ def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
         metrics = [evaluate_rollout(play_clip(player, clip, s)) for clip, s in clips]
     rows: list[dict] = [{"name": m.name, "split": m.split, "success": m.success,
                          "frames": m.frames, "g_mpjpe_mm": m.g_mpjpe_mm,
-                         "mpjpe_mm": m.mpjpe_mm, "failure_cause": m.failure_cause}
+                         "mpjpe_mm": m.mpjpe_mm, "failure_cause": m.failure_cause,
+                         "joint_overrun_rad": m.joint_overrun_rad}
                         for m in metrics]
     result = {"policy": str(policy_path), "motions": str(motion), "estimator": estimator,
               "latency_ms": latency_ms, "start": start,

@@ -13,6 +13,10 @@ frame, root first), measured and reference foot contacts, and the feet's velocit
 - MPJPE (mm): the same after subtracting each side's root position.
 - Contact mismatch (%): frames where any foot's measured contact differs from the label.
 - Slippage (m/s): mean horizontal foot speed over the (frame, foot) pairs in contact.
+- Joint overrun (rad, ours): the farthest any joint goes past its range up to the failure.
+  MuJoCo's joint limits are soft (a loaded ankle sinks 0.1 rad past its stop), a robot's
+  are not, and the bridge's guard stops a policy 0.05 rad past (DeployConfig): a policy that
+  tracks in simulation by leaning past a stop shows it here.
 
 Aggregates over many rollouts weight every frame equally ("averaged over all frames of all
 motions"); success is the share of rollouts that never failed.
@@ -45,6 +49,7 @@ class Rollout:
     # The clip's frames to compare; the arrays are shorter when the rollout stopped after
     # its failure (evaluate/rollout.py's stop_after_failure). None: as long as the arrays.
     clip_frames: int | None = None
+    joint_overrun: np.ndarray | None = None  # (T,) rad past the range, the farthest joint
 
 
 @dataclass
@@ -60,6 +65,7 @@ class RolloutMetrics:
     slippage_m_s: float
     max_deviation_m: float = 0.0  # the worst frame's mean body error, up to the failure
     failure_cause: str = ""  # "", "drift" or "fall" (module docstring)
+    joint_overrun_rad: float = 0.0  # the farthest past a joint's range (module docstring)
     # Sums for frame-weighted aggregation.
     g_sum: float = 0.0
     l_sum: float = 0.0
@@ -71,6 +77,13 @@ class RolloutMetrics:
 def body_errors(body_pos: np.ndarray, ref_body_pos: np.ndarray) -> np.ndarray:
     """(..., B) each body's distance to its reference; the failure rule reads their mean."""
     return np.linalg.norm(body_pos - ref_body_pos, axis=-1)
+
+
+def joint_overrun(joint_pos: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """(...,) how far the farthest joint is past its range (0 inside); ``joint_pos``
+    (..., J), ``limits`` (J, 2)."""
+    past = np.maximum(limits[:, 0] - joint_pos, joint_pos - limits[:, 1])
+    return np.maximum(past.max(axis=-1), 0.0)
 
 
 def evaluate_rollout(r: Rollout, threshold: float = FAILURE_DEVIATION_M) -> RolloutMetrics:
@@ -96,6 +109,8 @@ def evaluate_rollout(r: Rollout, threshold: float = FAILURE_DEVIATION_M) -> Roll
         slippage_m_s=slip_sum / samples if samples else 0.0,
         max_deviation_m=float(deviation[:frames].max()) if frames else 0.0,
         failure_cause=cause,
+        joint_overrun_rad=float(r.joint_overrun[:frames].max())
+        if r.joint_overrun is not None and frames else 0.0,
         g_sum=float(error.mean(axis=1).sum()), l_sum=float(local.mean(axis=1).sum()),
         mismatch_frames=int(mismatch.sum()), slip_sum=slip_sum, contact_samples=samples)
 

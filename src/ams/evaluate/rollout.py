@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from ams.evaluate.metrics import FALL_WINDOW_S, Rollout, body_errors
+from ams.evaluate.metrics import FALL_WINDOW_S, Rollout, body_errors, joint_overrun
 from ams.motion.clip import Clip
 from ams.robot import load_robot
 from ams.task.config import FAILURE_DEVIATION_M, Runtime, TaskConfig, TerminationConfig
@@ -86,6 +86,7 @@ def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
             records["q"].append(info.qpos)
         env.close()
         stacked = {k: np.stack(v, axis=1) for k, v in records.items()}  # (N, T, ...)
+        overrun = joint_overrun(stacked["q"][..., robot.qpos_adr], robot.joint_limits)
         for i, clip in enumerate(group):
             frames = min(int(clip_frames[i]), len(records["pos"]))
             rollouts.append(Rollout(
@@ -93,5 +94,6 @@ def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
                 body_pos=stacked["pos"][i, :frames], ref_body_pos=stacked["ref"][i, :frames],
                 contacts=stacked["c"][i, :frames], ref_contacts=stacked["rc"][i, :frames],
                 foot_vel=stacked["v"][i, :frames], qpos=stacked["q"][i, :frames],
-                fps=clip.fps, clip_frames=int(clip_frames[i])))
+                fps=clip.fps, clip_frames=int(clip_frames[i]),
+                joint_overrun=overrun[i, :frames]))
     return rollouts

@@ -26,7 +26,8 @@ from ams.task.config import Runtime, check_choice
 
 EVAL_STARTS = ("exact", "rest")
 PER_MOTION_FIELDS = ("name", "source", "split", "success", "frames", "g_mpjpe_mm", "mpjpe_mm",
-                     "contact_mismatch_pct", "slippage_m_s", "failure_cause")
+                     "contact_mismatch_pct", "slippage_m_s", "failure_cause",
+                     "joint_overrun_rad")
 
 
 def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | None = None,
@@ -87,6 +88,8 @@ def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | Non
                 "fps": rollout.fps}
             if rollout.qpos is not None:
                 arrays["qpos"] = rollout.qpos
+            if rollout.joint_overrun is not None:
+                arrays["joint_overrun"] = rollout.joint_overrun
             with atomic_write(out / "rollouts" / f"{rollout.name}.npz") as handle:
                 np.savez_compressed(handle, **arrays)
     error_histogram(results, out / "per_motion_errors.png")
