@@ -223,11 +223,13 @@ def test_a_run_a_guard_stopped_is_not_tracked_end_to_end(g1_23):
     clip = _squat_clip(g1_23)
 
     def run(last_frame: int, fault: str | None):
-        ticks = [(0.02 * f, f) for f in range(last_frame)]  # the frame each command stepped
-        frames = list(range(last_frame + 1))  # ... and the state after the last one
+        # As the lockstep records: every 5-ms physics step, times k·dt, a tick each fourth.
+        ticks = [(4 * f * 0.005, f) for f in range(last_frame)]  # the frame each stepped
+        steps = np.arange(4 * last_frame + 1)  # ... to the state after the last one
+        frames = steps // 4
         joints = np.clip(clip.joint_pos[frames], *g1_23.joint_limits.T)
         joints[-1, ankle] = g1_23.joint_limits[ankle, 1] + 0.07  # the guard's reading
-        record = {"time": 0.02 * np.array(frames, dtype=float),
+        record = {"time": steps * 0.005,
                   "body_pos": clip.body_pos_w[frames],
                   "foot_force": np.full((len(frames), 2), 300.0), "joint_pos": joints}
         summary = {"policy_ticks": ticks, "yaw": 0.0, "fault": fault}
@@ -237,7 +239,9 @@ def test_a_run_a_guard_stopped_is_not_tracked_end_to_end(g1_23):
     ankle = g1_23.joint_names.index("left_ankle_pitch_joint")
     whole = run(clip.frames - 1, None)
     assert whole.success and whole.frames == clip.frames - 1 and whole.g_mpjpe_mm < 1e-3
-    stopped = run(clip.frames // 2, "joint left_ankle_pitch_joint at 0.59 rad")
+    # Stopped after frame 10: the last tick's time plus a period, 0.18 + 0.02, rounds below
+    # 0.2 s, the step the guard stopped on.
+    stopped = run(10, "joint left_ankle_pitch_joint at 0.59 rad")
     assert not stopped.success and stopped.failure_cause.startswith("joint left_ankle")
     assert stopped.g_mpjpe_mm < 1e-3  # what it ran, it tracked
     assert stopped.joint_overrun_rad == pytest.approx(0.07)  # the state it stopped on

@@ -28,7 +28,10 @@ def score_run(record: dict, summary: dict, clip: Clip, body_names: list[str],
     period = float(np.median(np.diff(ticks[:, 0])))
     at = np.r_[ticks[:, 0], ticks[-1, 0] + period]
     frames = np.r_[ticks[:, 1], min(ticks[-1, 1] + 1, clip.frames - 1)].astype(int)
-    rows = np.clip(np.searchsorted(times, at, side="right") - 1, 0, len(times) - 1)
+    # The newest recorded state at each of those times; the last time is a sum, which can
+    # round below the physics step it names and pick the step before (the one a guard
+    # stopped on would be missed), hence the microsecond.
+    rows = np.clip(np.searchsorted(times, at + 1e-6, side="right") - 1, 0, len(times) - 1)
     index = [body_names.index(b) for b in tracked]
     foot = [body_names.index(f) for f in feet]
     body = record["body_pos"][rows]  # (K, B, 3)
