@@ -161,3 +161,17 @@ def test_play_and_eval_agree_under_a_command_latency(runs):
         assert played[group]["g_mpjpe_mm"] != prompt[group]["g_mpjpe_mm"]
     bad = run_ams("play", runs / "student.onnx", "--motion", runs / "lib", "--latency-ms", "3")
     assert bad.returncode == 2 and "multiple of the physics step" in bad.stderr
+
+
+def test_play_with_stiff_limits_reports_each_clips_joint_overrun(runs):
+    """`ams play --stiff-limits`: the same clips on the stiffest stable joint stops,
+    recorded as such, each clip with how far a joint went past its range."""
+    result = run_ams("play", runs / "student.onnx", "--motion", runs / "lib",
+                     "--stiff-limits", "--json")
+    assert result.returncode == 0, result.stderr
+    stiff = json.loads(result.stdout)
+    soft = json.loads(run_ams("play", runs / "student.onnx", "--motion", runs / "lib",
+                              "--json").stdout)
+    assert stiff["stiff_limits"] and not soft["stiff_limits"]
+    assert [c["name"] for c in stiff["clips"]] == [c["name"] for c in soft["clips"]]
+    assert all(c["joint_overrun_rad"] >= 0.0 for c in stiff["clips"] + soft["clips"])

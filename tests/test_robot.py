@@ -58,6 +58,31 @@ def test_pd_targets_beyond_a_joint_limit_give_the_full_torque(g1_23):
     assert expected > 10 * g1_23.kp[a] * 0.03
 
 
+def test_stiff_limits_halve_how_far_a_driven_ankle_sinks_past_its_stop(g1_23):
+    """MuJoCo's joint limits are soft constraints: an ankle driven into its stop at its
+    full 50 N·m goes 0.33 rad past (measured); `stiffen_joint_limits` (ams play and ams
+    robot sim --stiff-limits) makes the stop the stiffest MuJoCo keeps stable: 0.15."""
+    from ams.robot.model import stiffen_joint_limits
+
+    ankle = g1_23.joint_names.index("left_ankle_pitch_joint")
+    past = {}
+    for stiff in (False, True):
+        model = mujoco.MjModel.from_xml_path(str(g1_23.mjcf_path))
+        if stiff:
+            stiffen_joint_limits(model)
+        data = mujoco.MjData(model)
+        mujoco.mj_resetDataKeyframe(model, data, model.key("default").id)
+        data.ctrl[ankle] += 3.0
+        q = []
+        for _ in range(100):  # 0.5 s
+            mujoco.mj_step(model, data)
+            q.append(data.qpos[g1_23.qpos_adr[ankle]])
+            assert np.isfinite(data.qpos).all()
+        assert data.actuator_force[ankle] == pytest.approx(g1_23.effort_limit[ankle])
+        past[stiff] = max(q) - g1_23.joint_limits[ankle, 1]
+    assert past[False] > 0.2 and 0.0 < past[True] < 0.6 * past[False]
+
+
 def test_default_pose_stands_on_the_floor_under_pd(g1_23):
     """Physics: from the keyframe, PD on the default pose keeps both feet on the floor."""
     model = g1_23.model

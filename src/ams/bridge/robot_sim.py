@@ -23,7 +23,7 @@ from ams.atomic import atomic_write
 from ams.bridge import protocol
 from ams.deploy.estimator import simulated_imu
 from ams.robot import Robot
-from ams.robot.model import derive_after_substeps
+from ams.robot.model import derive_after_substeps, stiffen_joint_limits
 
 # How far simulated time may fall behind the wall clock and still be caught up by stepping
 # without pause; a longer stall (a starved CPU) is given up and counted as lost.
@@ -58,6 +58,7 @@ class RobotSimConfig:
     duration_s: float | None = None  # stop after this many seconds (None: until a signal)
     bad_crc_every: int = 0  # fault injection for tests: corrupt every k-th LowState_ CRC
     record: Path | None = None  # body positions, foot forces and times, as .npz
+    stiff_limits: bool = False  # the joints' stops as stiff as MuJoCo keeps stable
 
 
 class RobotSim:
@@ -66,6 +67,8 @@ class RobotSim:
     def __init__(self, robot: Robot, cfg: RobotSimConfig):
         self.robot, self.cfg = robot, cfg
         self.model = mujoco.MjModel.from_xml_path(str(robot.mjcf_path))
+        if cfg.stiff_limits:
+            stiffen_joint_limits(self.model)
         self.data = mujoco.MjData(self.model)
         mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("default").id)
         derive_after_substeps(self.model, self.data)

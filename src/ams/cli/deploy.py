@@ -53,13 +53,17 @@ def play(
              "ams deploy --auto-start on ams robot sim (damping, the move to the clip's "
              "first pose and the hold on the lowering band, then the policy), the "
              "controller and the robot sim on one simulated clock, no DDS.")] = "exact",
+    stiff_limits: Annotated[bool, typer.Option(
+        help="The joints' stops as stiff as MuJoCo keeps stable at its step (the MJCF's "
+             "are soft: a loaded ankle sinks 0.1 rad past), nearer a robot's.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Sim2sim in MuJoCo from the ONNX file alone (onnxruntime, no torch): each clip from
     frame 0 with the paper's metrics, as ams eval reports them."""
     from ams.deploy.run import play_policy
 
-    result = play_policy(policy, motion, out, split, estimator, latency_ms, start)
+    result = play_policy(policy, motion, out, split, estimator, latency_ms, start,
+                         stiff_limits)
     if as_json:
         print(json.dumps(result))
         return

@@ -88,6 +88,8 @@ def robot_sim(
         help="Write body positions, foot forces and times here (.npz).")] = None,
     bad_crc_every: Annotated[int, typer.Option(
         help="Fault injection: corrupt the CRC of every k-th state (0: never).")] = 0,
+    stiff_limits: Annotated[bool, typer.Option(
+        help="The joints' stops as stiff as MuJoCo keeps stable (as ams play's).")] = False,
 ) -> None:
     """A MuJoCo G1 speaking the robot's low-level protocol: LowState_ on rt/lowstate, LowCmd_
     from rt/lowcmd (CRC checked, PD at the physics rate), in real time."""
@@ -95,7 +97,8 @@ def robot_sim(
     from ams.robot import load_robot
 
     cfg = RobotSimConfig(domain=domain, interface=interface, motor_map=motor_map,
-                         duration_s=duration, record=record, bad_crc_every=bad_crc_every)
+                         duration_s=duration, record=record, bad_crc_every=bad_crc_every,
+                         stiff_limits=stiff_limits)
     if band is not None:
         cfg.band_s = band
     summary = run_robot_sim(load_robot(robot), cfg, progress=console.print)

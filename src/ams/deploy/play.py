@@ -21,7 +21,7 @@ from ams.errors import AmsError
 from ams.evaluate.metrics import Rollout, joint_overrun
 from ams.motion.clip import Clip
 from ams.robot import Robot
-from ams.robot.model import derive_after_substeps, latency_substeps
+from ams.robot.model import derive_after_substeps, latency_substeps, stiffen_joint_limits
 from ams.task.config import ObservationConfig
 
 # Measured foot contact, for the contact-mismatch metric: the task's own threshold.
@@ -33,7 +33,7 @@ class Player:
     """One robot in MuJoCo driven by an exported student policy along one clip."""
 
     def __init__(self, policy: PolicyFile, robot: Robot, estimator: str = "perfect",
-                 latency_ms: float = 0.0):
+                 latency_ms: float = 0.0, stiff_limits: bool = False):
         if estimator not in ESTIMATORS:
             raise AmsError(f"estimator {estimator!r}: choose one of {', '.join(ESTIMATORS)}")
         if policy.kind != "student":
@@ -48,6 +48,8 @@ class Player:
         self.model.actuator_gainprm[:, 0] = policy.kp
         self.model.actuator_biasprm[:, 1] = -policy.kp
         self.model.actuator_biasprm[:, 2] = -policy.kd
+        if stiff_limits:
+            stiffen_joint_limits(self.model)
         self.data = mujoco.MjData(self.model)
         self.decimation = round(policy.control_period_s / self.model.opt.timestep)
         if abs(self.decimation * self.model.opt.timestep - policy.control_period_s) > 1e-9:

@@ -21,12 +21,15 @@ STARTS = ("exact", "bridge")
 
 def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
                 split: str | None = None, estimator: str = "perfect",
-                latency_ms: float = 0.0, start: str = "exact") -> dict:
+                latency_ms: float = 0.0, start: str = "exact", stiff_limits: bool = False
+                ) -> dict:
     """Metrics per clip and over all of them (the layout of ``ams eval``'s groups);
     ``estimator``: a base-state policy's (ams.deploy.play.ESTIMATORS); ``latency_ms``:
     the command latency (Player); ``start``: ``exact``, each clip from its first state,
     or ``bridge``, the bridge's auto start and controller in lockstep
-    (ams.bridge.lockstep), where a base-state policy runs on the controller's filter."""
+    (ams.bridge.lockstep), where a base-state policy runs on the controller's filter;
+    ``stiff_limits``: the joints' stops as stiff as MuJoCo keeps stable
+    (ams.robot.model.stiffen_joint_limits)."""
     check_choice("--start", start, STARTS)
     policy = load_policy_file(policy_path)
     robot = load_robot(policy.robot)
@@ -40,15 +43,18 @@ def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
         raise AmsError(f"--motion {motion}: a clip (.npz) or a library folder")
     if not clips:
         raise AmsError(f"{motion}: no clips{f' in split {split}' if split else ''}")
-    player = Player(policy, robot, estimator, latency_ms)
+    player = Player(policy, robot, estimator, latency_ms, stiff_limits)
     for clip, _ in clips:
         if abs(clip.fps * policy.control_period_s - 1.0) > 1e-6:
             raise AmsError(f"{clip.name}: {clip.fps:g} fps, the policy runs at "
                            f"{1 / policy.control_period_s:g} Hz")
     if start == "bridge":
         from ams.bridge.lockstep import bridge_rollout
+        from ams.bridge.robot_sim import RobotSimConfig
 
-        metrics = [bridge_rollout(policy, robot, clip, s, latency_ms) for clip, s in clips]
+        sim_cfg = RobotSimConfig(stiff_limits=stiff_limits)
+        metrics = [bridge_rollout(policy, robot, clip, s, latency_ms, sim_cfg=sim_cfg)
+                   for clip, s in clips]
         estimator = "controller"
     else:
         metrics = [evaluate_rollout(play_clip(player, clip, s)) for clip, s in clips]
@@ -58,7 +64,7 @@ def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
                          "joint_overrun_rad": m.joint_overrun_rad}
                         for m in metrics]
     result = {"policy": str(policy_path), "motions": str(motion), "estimator": estimator,
-              "latency_ms": latency_ms, "start": start,
+              "latency_ms": latency_ms, "start": start, "stiff_limits": stiff_limits,
               "groups": by_split(metrics), "clips": rows}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)

@@ -151,6 +151,21 @@ def build_scene_spec(xml: Path) -> mujoco.MjSpec:
     return spec
 
 
+# The stiffest joint-limit constraint MuJoCo keeps stable at a model's step: a time constant
+# of two steps (its floor) and impedance 0.95-0.99, against the MJCF's soft default (0.02 s,
+# 0.9-0.95). A robot's mechanical stop is harder still; under the default an ankle driven
+# into its stop at its 50 N·m sinks 0.33 rad past it in 0.5 s, under this 0.15.
+STIFF_LIMIT_IMPEDANCE = (0.95, 0.99, 0.001)
+
+
+def stiffen_joint_limits(model: mujoco.MjModel) -> None:
+    """Every hinge's range as the stiffest stable stop (STIFF_LIMIT_IMPEDANCE): a sim2sim
+    check of whether a policy trained on the soft default leans past stops a robot has."""
+    hinge = model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE
+    model.jnt_solref[hinge] = [2 * model.opt.timestep, 1.0]
+    model.jnt_solimp[hinge, :3] = STIFF_LIMIT_IMPEDANCE
+
+
 def derive_after_substeps(model: mujoco.MjModel, data: mujoco.MjData,
                           contact_forces: bool = True) -> None:
     """Kinematics and velocities at the state the substeps ended in (mj_step leaves them
