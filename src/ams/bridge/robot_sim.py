@@ -57,7 +57,7 @@ class RobotSimConfig:
     band_angular_damping: float = 30.0
     duration_s: float | None = None  # stop after this many seconds (None: until a signal)
     bad_crc_every: int = 0  # fault injection for tests: corrupt every k-th LowState_ CRC
-    record: Path | None = None  # body positions, foot forces and times, as .npz
+    record: Path | None = None  # body positions, foot forces, joints and times, as .npz
     stiff_limits: bool = False  # the joints' stops as stiff as MuJoCo keeps stable
 
 

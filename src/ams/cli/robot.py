@@ -85,7 +85,7 @@ def robot_sim(
              "(0: no band; default 3: the policy's start under ams deploy --auto-start).")] = None,
     duration: Annotated[float | None, typer.Option(help="Stop after SEC seconds.")] = None,
     record: Annotated[Path | None, typer.Option(
-        help="Write body positions, foot forces and times here (.npz).")] = None,
+        help="Write body positions, foot forces, joint positions and times here (.npz).")] = None,
     bad_crc_every: Annotated[int, typer.Option(
         help="Fault injection: corrupt the CRC of every k-th state (0: never).")] = 0,
     stiff_limits: Annotated[bool, typer.Option(
