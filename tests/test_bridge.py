@@ -241,8 +241,9 @@ def test_a_run_a_guard_stopped_is_not_tracked_end_to_end(g1_23):
     assert whole.success and whole.frames == clip.frames - 1 and whole.g_mpjpe_mm < 1e-3
     # Stopped after frame 10: the last tick's time plus a period, 0.18 + 0.02, rounds below
     # 0.2 s, the step the guard stopped on.
-    stopped = run(10, "joint left_ankle_pitch_joint at 0.59 rad")
-    assert not stopped.success and stopped.failure_cause.startswith("joint left_ankle")
+    fault = "joint left_ankle_pitch_joint at 0.59 rad"
+    stopped = run(10, fault)
+    assert not stopped.success and stopped.failure_cause == fault
     assert stopped.g_mpjpe_mm < 1e-3  # what it ran, it tracked
     assert stopped.joint_overrun_rad == pytest.approx(0.07)  # the state it stopped on
 
