@@ -172,13 +172,47 @@ def test_termination_scale_widens_the_tracking_rules_but_not_the_fall(g1_23, sta
     ctx = dataclasses.replace(ctx, body_pos=lifted,
                               body_deviation=(lifted - ctx.ref.body_pos_w).norm(dim=-1).mean(-1))
     rules = env.cfg.terminations
-    strict = terminations(ctx, rules, env.spec.end_effectors)
-    lenient = terminations(ctx, rules, env.spec.end_effectors, scale=torch.tensor(2.0))
+    limits = env.spec.joint_limits
+    strict = terminations(ctx, rules, env.spec.end_effectors, limits)
+    lenient = terminations(ctx, rules, env.spec.end_effectors, limits, scale=torch.tensor(2.0))
     assert strict["anchor_height"] and strict["end_effector_height"]
     assert not lenient["anchor_height"] and not lenient["end_effector_height"]
     low = dataclasses.replace(ctx, state=dataclasses.replace(
         ctx.state, body_pos_w=ctx.state.body_pos_w * torch.tensor([1.0, 1.0, 0.1])))
-    assert terminations(low, rules, env.spec.end_effectors, scale=torch.tensor(2.0))["fall"]
+    assert terminations(low, rules, env.spec.end_effectors, limits,
+                        scale=torch.tensor(2.0))["fall"]
+
+
+@pytest.mark.parametrize("margin", [None, 0.05])
+def test_a_joint_driven_past_its_stop_ends_the_episode_where_the_guard_would(
+        g1_23, stand, margin):
+    """MuJoCo's stops give under load; with ``joint_overrun`` set, an episode ends where
+    the deployment guard would stop the policy (0.05 rad past), before any tracking rule.
+    Measured: off, the pushed ankle runs 23 steps to a foot-height failure; on, 6 steps."""
+    cfg = _preset()
+    cfg.terminations = dataclasses.replace(cfg.terminations, joint_overrun=margin)
+    env = TrackingEnv(cfg, g1_23, [stand], num_envs=2, runtime=ONE_THREAD)
+    zeros = torch.zeros(2, dtype=torch.long)
+    env.reset_to(torch.arange(2), zeros, zeros)
+    push = torch.zeros(2, 23)
+    push[0, g1_23.joint_names.index("left_ankle_pitch_joint")] = 10.0  # target far past
+    steps = 0
+    while steps < 40:
+        joints = env.backend.state.joint_pos
+        _, _, dones, info = env.step(push)
+        steps += 1
+        if dones.any():
+            break
+    assert dones.tolist() == [True, False]
+    assert env.episode_records[-1].joint_overrun == (margin is not None)
+    fired = {name for name, hit in info.terminations.items() if hit[0]}
+    low, high = g1_23.joint_limits[:, 0], g1_23.joint_limits[:, 1]
+    if margin is None:
+        assert "joint_overrun" not in fired and steps > 12
+    else:
+        assert fired == {"joint_overrun"} and steps <= 12
+        before = joints[0].numpy()  # the state of the step before: still inside the margin
+        assert max((low - before).max(), (before - high).max()) <= margin
 
 
 @pytest.mark.parametrize("history, future", [(5, (1, 2, 4, 8)), (2, (1,))])

@@ -34,6 +34,7 @@ from ams.deploy.policy_file import PolicyFile, check_robot
 from ams.errors import AmsError
 from ams.motion.clip import Clip
 from ams.robot import Robot
+from ams.robot.g1 import JOINT_GUARD_MARGIN_RAD
 
 
 class Phase(enum.Enum):
@@ -57,7 +58,7 @@ class DeployConfig:
     end_s: float = 0.5  # damping after the clip's end (or, auto start, a fault), then done
     watchdog_s: float = 0.1  # newest valid state older than this: damping
     max_tilt_rad: float = 1.0  # pelvis z axis from the vertical
-    joint_margin_rad: float = 0.05  # beyond the hard joint limits
+    joint_margin_rad: float = JOINT_GUARD_MARGIN_RAD  # beyond the hard joint limits
     torque_factor: float = 1.2  # of each motor's effort limit
     damping_kd: float = 2.0  # N·m·s/rad in damping
     # Move and hold with stiffer PD (kp × this, kd × its root: the same damping ratio): at

@@ -378,6 +378,9 @@ class Trainer:
             logs["Episode/success"] = sum(not r.failed for r in finished) / len(finished)
             logs["Episode/mean_error_m"] = sum(r.mean_error for r in finished) / len(finished)
             logs["Episode/max_error_m"] = max(r.max_error for r in finished)
+            if self.cfg.task.terminations.joint_overrun is not None:
+                logs["Episode/joint_overrun"] = sum(r.joint_overrun for r in finished) / \
+                    len(finished)
             logs["Episode/length_s"] = sum(r.frames for r in finished) / len(finished) * \
                 self.env.step_dt
         logs["Perf/collect_s"] = collect

@@ -77,6 +77,10 @@ DEFAULT_ROOT_HEIGHT = 0.76
 # tracking task's joint-limit penalty starts beyond it, so the motions we generate stay
 # inside it (a reference at the hard limit would be penalised for being tracked).
 SOFT_LIMIT_FACTOR = 0.9
+# How far past its hard limit a joint may go before the deployment guard stops the policy
+# (bridge/controller.py); a training run can end its episodes at the same overrun
+# (task.terminations.joint_overrun), so that what the guard stops counts as a failure there.
+JOINT_GUARD_MARGIN_RAD = 0.05
 
 FOOT_BODIES = ("left_ankle_roll_link", "right_ankle_roll_link")
 FOOT_SITES = ("left_foot", "right_foot")

@@ -130,6 +130,18 @@ class TerminationConfig:
     end_effector_height: float = 0.25  # m, feet and hands z deviation
     mean_body_deviation: float = FAILURE_DEVIATION_M
     fall_height: float = 0.2  # m, pelvis below this is a fall
+    # rad past any joint's hard limit. MuJoCo's limits are soft (an ankle driven into its
+    # stop sinks 0.33 rad past), a robot's are not, and the deployment guard stops a policy
+    # JOINT_GUARD_MARGIN_RAD past: set that here to end training episodes where it would.
+    # None: no such rule (every run before this option).
+    joint_overrun: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.joint_overrun is not None and not self.joint_overrun >= 0:
+            from ams.errors import AmsError
+
+            raise AmsError("task.terminations.joint_overrun must be >= 0 rad or null, got "
+                           f"{self.joint_overrun}")
 
     @classmethod
     def off(cls) -> TerminationConfig:

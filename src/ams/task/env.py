@@ -42,6 +42,7 @@ class EpisodeRecord:
     max_error: float
     frames: int
     end_frame: int = 0  # the clip frame it ended on (where it failed, if it failed)
+    joint_overrun: bool = False  # ended by the joint-overrun rule (a guard's stop)
 
 
 @dataclass
@@ -243,11 +244,11 @@ class TrackingEnv:
         self.episode = out.restart.episode
         done_ids = torch.nonzero(out.dones).flatten()
         if len(done_ids):
-            for motion, failed, error_sum, error_max, steps, end in \
+            for motion, failed, error_sum, error_max, steps, end, overran in \
                     out.finished[done_ids].tolist():
                 self.episode_records.append(EpisodeRecord(
                     int(motion), bool(failed), error_sum / max(steps, 1), error_max,
-                    int(steps), int(end)))
+                    int(steps), int(end), bool(overran)))
             self._reset_simulation(done_ids.cpu().numpy(), out.restart.qpos,
                                    out.restart.qvel)
         # Nothing reset: the step's context (kept for evaluation) is the state to observe.

@@ -229,7 +229,7 @@ def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], episode: EpisodeStat
     motion = episode.motion
     ctx = context(spec, raw, replace(episode, frame=frame))
     rules = terminations(ctx, spec.cfg.terminations, list(spec.end_effectors),
-                         adaptive.termination_scale)
+                         spec.joint_limits, adaptive.termination_scale)
     terminated = torch.stack(list(rules.values())).any(0)
     time_out = (frame >= spec.bank.lengths[motion] - 1) | (episode_step >= spec.max_episode_steps)
     dones = terminated | time_out
@@ -239,7 +239,8 @@ def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], episode: EpisodeStat
                        error_sum=episode.error_sum + ctx.body_deviation,
                        error_max=torch.maximum(episode.error_max, ctx.body_deviation))
     finished = torch.stack([motion.float(), terminated.float(), advanced.error_sum,
-                            advanced.error_max, episode_step.float(), frame.float()], dim=1)
+                            advanced.error_max, episode_step.float(), frame.float(),
+                            rules["joint_overrun"].float()], dim=1)
     start, at_rest = start_frame(spec, proposal, draws[:, 0], draws[:, 1], adaptive)
     restarted = restart(spec, dones, proposal, start, draws[:, 2:], advanced, at_rest)
     return Evaluation(

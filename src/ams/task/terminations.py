@@ -9,12 +9,17 @@ from ams.task.context import StepContext
 
 
 def terminations(ctx: StepContext, cfg: TerminationConfig, end_effectors: list[int],
-                 scale: torch.Tensor | float = 1.0) -> dict[str, torch.Tensor]:
-    """Each rule's (N,) bool; end_effectors index tracked bodies (feet and hands).
-    ``scale`` widens the tracking thresholds (anchor height and tilt, end-effector height,
-    body deviation) for a termination curriculum; the fall rule never moves."""
+                 joint_limits: torch.Tensor, scale: torch.Tensor | float = 1.0
+                 ) -> dict[str, torch.Tensor]:
+    """Each rule's (N,) bool; end_effectors index tracked bodies (feet and hands),
+    joint_limits (J, 2) are the hard ones. ``scale`` widens the tracking thresholds (anchor
+    height and tilt, end-effector height, body deviation) for a termination curriculum;
+    the fall and joint-overrun rules never move (a robot's guard does not)."""
     # z of gravity in the anchor frame is −R[2, 2]; compare robot and reference.
     tilt = (ctx.anchor_rot[:, 2, 2] - ctx.ref_anchor_rot[:, 2, 2]).abs()
+    joints = ctx.state.joint_pos
+    overrun = torch.maximum(joint_limits[:, 0] - joints, joints - joint_limits[:, 1]).amax(-1)
+    guard = float("inf") if cfg.joint_overrun is None else cfg.joint_overrun
     ee_dz = (ctx.body_pos[:, end_effectors, 2] - ctx.ref.body_pos_w[:, end_effectors, 2]).abs()
     return {
         "anchor_height": (ctx.anchor_pos[:, 2] - ctx.ref_anchor_pos[:, 2]).abs()
@@ -23,4 +28,5 @@ def terminations(ctx: StepContext, cfg: TerminationConfig, end_effectors: list[i
         "end_effector_height": (ee_dz > cfg.end_effector_height * scale).any(-1),
         "body_deviation": ctx.body_deviation > cfg.mean_body_deviation * scale,
         "fall": ctx.state.body_pos_w[:, 0, 2] < cfg.fall_height,
+        "joint_overrun": overrun > guard,
     }
