@@ -215,6 +215,28 @@ def test_a_joint_driven_past_its_stop_ends_the_episode_where_the_guard_would(
         assert max((low - before).max(), (before - high).max()) <= margin
 
 
+def test_stiff_joint_limits_hold_a_pushed_joint_at_its_stop_in_training(g1_23, stand):
+    """``stiff_joint_limits``: the training scene's stops as stiff as MuJoCo keeps stable,
+    nearer a robot's. Measured: the pushed ankle settles 0.11-0.12 rad past its stop on the
+    MJCF's soft limits, 0.005 on the stiff ones; the shared robot keeps its soft model."""
+    soft_solref = g1_23.model.jnt_solref.copy()
+    ankle = g1_23.joint_names.index("left_ankle_pitch_joint")
+    past = {}
+    for stiff in (False, True):
+        cfg = _preset()
+        cfg.stiff_joint_limits = stiff
+        env = TrackingEnv(cfg, g1_23, [stand], num_envs=1, runtime=ONE_THREAD)
+        env.reset_to(torch.arange(1), torch.zeros(1, dtype=torch.long),
+                     torch.zeros(1, dtype=torch.long))
+        push = torch.zeros(1, 23)
+        push[0, ankle] = 10.0  # a target far past the upper stop
+        for _ in range(9):
+            env.step(push)
+        past[stiff] = env.backend.state.joint_pos[0, ankle].item() - g1_23.joint_limits[ankle, 1]
+    assert past[False] > 0.08 and past[True] < 0.02
+    assert np.array_equal(g1_23.model.jnt_solref, soft_solref)
+
+
 @pytest.mark.parametrize("history, future", [(5, (1, 2, 4, 8)), (2, (1,))])
 def test_observation_sizes_match_the_config(g1_23, stand, history, future):
     cfg = _preset(future_steps=future)

@@ -7,9 +7,10 @@ scene next to the meshes so the simulator and sim2sim tools load the same file.
 
 from __future__ import annotations
 
+import copy
 import functools
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import mujoco
@@ -164,6 +165,15 @@ def stiffen_joint_limits(model: mujoco.MjModel) -> None:
     hinge = model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE
     model.jnt_solref[hinge] = [2 * model.opt.timestep, 1.0]
     model.jnt_solimp[hinge, :3] = STIFF_LIMIT_IMPEDANCE
+
+
+def with_stiff_joint_limits(robot: Robot) -> Robot:
+    """The robot on its own copy of the model with the stiff stops (the cached robot is
+    shared): a training scene nearer a robot's hard stops. ``mjcf_path`` stays the soft
+    scene a deployment check loads (``ams play --stiff-limits`` stiffens it the same way)."""
+    model = copy.deepcopy(robot.model)
+    stiffen_joint_limits(model)
+    return replace(robot, model=model)
 
 
 def derive_after_substeps(model: mujoco.MjModel, data: mujoco.MjData,

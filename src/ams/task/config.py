@@ -238,6 +238,9 @@ class TaskConfig:
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
     assist: AssistConfig | None = None  # off unless a training budget turns it on
     decimation: int = DECIMATION
+    # The joints' stops as stiff as MuJoCo keeps stable (robot.model.stiffen_joint_limits)
+    # instead of the MJCF's soft ones, which give under load where a robot's do not.
+    stiff_joint_limits: bool = False
 
     def __post_init__(self) -> None:
         check_choice("balance_scope", self.balance_scope, BALANCE_SCOPES)

@@ -16,6 +16,7 @@ import torch
 from ams.errors import AmsError
 from ams.motion.clip import Clip
 from ams.robot import Robot
+from ams.robot.model import with_stiff_joint_limits
 from ams.sim import make_backend
 from ams.sim.backend import SimBackend
 from ams.task import kernels
@@ -71,6 +72,8 @@ class TrackingEnv:
                            f": a latency of a whole period ({cfg.decimation} substeps) or "
                            "more is the randomiser's action delay (action_delay_steps)")
         runtime = runtime or Runtime()
+        if cfg.stiff_joint_limits:
+            robot = with_stiff_joint_limits(robot)
         self.cfg, self.robot, self.num_envs = cfg, robot, num_envs
         self.backend = backend or make_backend(
             runtime.backend, robot, num_envs, decimation=cfg.decimation,
