@@ -1,5 +1,6 @@
 """The paper's metrics on hand-built rollouts with known answers, and the table."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -281,3 +282,15 @@ def test_an_evaluation_reports_how_far_a_policy_drives_a_joint_past_its_stop(g1_
         assert overrun[push] == pytest.approx(max(0.0, (low - q).max(), (q - high).max()))
     # Measured: 0 standing, 0.12 rad past the ankle's upper stop pushed (the guard: 0.05).
     assert overrun[0.0] < 0.01 and overrun[10.0] > 0.05
+    # On the stiff stops (`ams eval --limits stiff`, task.stiff_joint_limits) the same
+    # push takes it 0.009 rad past.
+    def pushed(obs, n):
+        action = torch.zeros(1, n)
+        action[0, ankle] = 10.0
+        return lambda o: action
+    stiff = dataclasses.replace(train_config().task, stiff_joint_limits=True)
+    rollout, = run_rollouts(stiff, [clip], ["train"], pushed)
+    assert evaluate_rollout(rollout).joint_overrun_rad < 0.02
+    bad = run_ams("eval", "--policy", "nowhere", "--motions", "nowhere", "--out", "x",
+                  "--limits", "hard")
+    assert bad.returncode == 2 and "--limits must be one of trained, soft, stiff" in bad.stderr

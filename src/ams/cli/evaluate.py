@@ -40,6 +40,9 @@ def eval_command(
     start: Annotated[str, typer.Option(
         help="exact: each clip from its first state (the paper's rule); rest: from its "
              "first pose standing still, as a deployed policy takes over")] = "exact",
+    limits: Annotated[str, typer.Option(
+        help="The joints' stops: trained (the run's own scene), soft (the MJCF's) or "
+             "stiff (as ams play --stiff-limits)")] = "trained",
 ) -> None:
     """Evaluate a policy with the paper's metrics per split (MoCap, Synthetic, All, OOD)."""
     import torch
@@ -52,7 +55,7 @@ def eval_command(
     evaluate_policy(policy, motions, out, split, randomize, save_rollouts, seed or 0,
                     checkpoint, runtime=Runtime(backend=backend or "cpu",
                                                 device=device or "cpu"),
-                    latency_ms=latency_ms, start=start)
+                    latency_ms=latency_ms, start=start, limits=limits)
     print(render(table_rows([out]))["md"], end="")
     console.print(f"metrics in {out / 'metrics.json'}, per motion in {out / 'per_motion.csv'}")
 

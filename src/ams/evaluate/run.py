@@ -25,6 +25,9 @@ from ams.robot.model import latency_substeps
 from ams.task.config import Runtime, check_choice
 
 EVAL_STARTS = ("exact", "rest")
+# The joints' stops a policy is judged on: those it trained on, the MJCF's soft ones or the
+# stiff ones (task.stiff_joint_limits), so runs trained on either compare on both.
+EVAL_LIMITS = ("trained", "soft", "stiff")
 PER_MOTION_FIELDS = ("name", "source", "split", "success", "frames", "g_mpjpe_mm", "mpjpe_mm",
                      "contact_mismatch_pct", "slippage_m_s", "failure_cause",
                      "joint_overrun_rad")
@@ -33,12 +36,15 @@ PER_MOTION_FIELDS = ("name", "source", "split", "success", "frames", "g_mpjpe_mm
 def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | None = None,
                     randomize: bool = False, save_rollouts: bool = False, seed: int = 0,
                     checkpoint: str = "latest", runtime: Runtime | None = None,
-                    latency_ms: float = 0.0, start: str = "exact") -> dict:
+                    latency_ms: float = 0.0, start: str = "exact", limits: str = "trained"
+                    ) -> dict:
     """``checkpoint``: the run's ``latest`` state, its ``best`` frame-0 evaluation or an
     iteration number; ``latency_ms``: every rollout's command latency (ams play's);
     ``start``: each clip from its first state (``exact``, the paper's rule) or from its
-    first pose at rest (``rest``, as a deployed policy starts)."""
+    first pose at rest (``rest``, as a deployed policy starts); ``limits``: the joints'
+    stops of its training scene or the soft or stiff ones (EVAL_LIMITS)."""
     check_choice("--start", start, EVAL_STARTS)
+    check_choice("--limits", limits, EVAL_LIMITS)
     rundir = RunDir(policy_run)
     meta = rundir.read_config()
     rundir.checkpoint_path(checkpoint)  # a missing one is an error before anything is written
@@ -49,6 +55,8 @@ def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | Non
     clips = [library.load(n) for n in names]
     splits = [library.entries[n].split for n in names]
     task = config_from_run(meta, policy_run).task
+    if limits != "trained":
+        task = dataclasses.replace(task, stiff_joint_limits=limits == "stiff")
     timestep = load_robot(task.robot).model.opt.timestep
     latency = latency_substeps(latency_ms, timestep, task.decimation)
     loaded: list[Policy] = []
@@ -66,6 +74,7 @@ def evaluate_policy(policy_run: Path, motions: Path, out: Path, split: str | Non
         "preset": meta["train"]["preset"], "motions": str(motions.resolve()),
         "split": split or "all", "randomize": randomize, "seed": seed,
         "latency_ms": latency_ms, "start": start,
+        "stiff_joint_limits": task.stiff_joint_limits,
         "checkpoint": checkpoint, "iteration": loaded[0].iteration,
         "failed_rollouts": "errors counted up to and including the failure frame",
         "groups": by_split(results),
