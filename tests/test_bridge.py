@@ -222,17 +222,19 @@ def test_a_run_a_guard_stopped_is_not_tracked_end_to_end(g1_23):
 
     clip = _squat_clip(g1_23)
 
-    def run(last_frame: int, fault: str | None):
-        # As the lockstep records: every 5-ms physics step, times k·dt, a tick each fourth.
+    def run(last_frame: int, fault: str | None, late_steps: int = 0):
+        # As the lockstep records: every 5-ms physics step, times k·dt, a tick each fourth;
+        # ``late_steps``: the tick after the last comes that many steps late (over DDS).
         ticks = [(4 * f * 0.005, f) for f in range(last_frame)]  # the frame each stepped
-        steps = np.arange(4 * last_frame + 1)  # ... to the state after the last one
-        frames = steps // 4
+        steps = np.arange(4 * last_frame + 1 + late_steps)  # ... to the state after the last one
+        frames = np.minimum(steps // 4, last_frame)
         joints = np.clip(clip.joint_pos[frames], *g1_23.joint_limits.T)
         joints[-1, ankle] = g1_23.joint_limits[ankle, 1] + 0.07  # the guard's reading
         record = {"time": steps * 0.005,
                   "body_pos": clip.body_pos_w[frames],
                   "foot_force": np.full((len(frames), 2), 300.0), "joint_pos": joints}
-        summary = {"policy_ticks": ticks, "yaw": 0.0, "fault": fault}
+        summary = {"policy_ticks": ticks, "yaw": 0.0, "fault": fault,
+                   "transitions": [(steps[-1] * 0.005, "damping", fault)] if fault else []}
         return score_run(record, summary, clip, g1_23.body_names, list(clip.body_names),
                          g1_23.foot_bodies, g1_23.joint_limits)
 
@@ -246,6 +248,11 @@ def test_a_run_a_guard_stopped_is_not_tracked_end_to_end(g1_23):
     assert not stopped.success and stopped.failure_cause == fault
     assert stopped.g_mpjpe_mm < 1e-3  # what it ran, it tracked
     assert stopped.joint_overrun_rad == pytest.approx(0.07)  # the state it stopped on
+    # A late tick (two processes: 5 ms past the period) read a newer state than the one a
+    # period after the last command; the overrun is the one the guard read (S20RG's
+    # `_000004`: scored 0.019 rad past where the guard saw 0.08).
+    late = run(10, fault, late_steps=1)
+    assert not late.success and late.joint_overrun_rad == pytest.approx(0.07)
 
 
 @pytest.mark.slow

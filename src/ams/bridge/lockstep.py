@@ -43,7 +43,8 @@ def bridge_rollout(policy: PolicyFile, robot: Robot, clip: Clip, split: str = "t
     recording = Recording()
     run_lockstep(ctl, sim, latency_steps, limit_s, recording=recording)
     events = ctl.events
-    summary = {"policy_ticks": events.policy_ticks, "yaw": events.yaw, "fault": events.fault}
+    summary = {"policy_ticks": events.policy_ticks, "yaw": events.yaw, "fault": events.fault,
+               "transitions": events.transitions}
     metrics = score_run(recording.arrays(), summary, clip, robot.body_names,
                         policy.body_names, robot.foot_bodies, robot.joint_limits)
     return dataclasses.replace(metrics, split=split)

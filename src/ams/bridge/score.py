@@ -26,7 +26,10 @@ def score_run(record: dict, summary: dict, clip: Clip, body_names: list[str],
     times = record["time"]
     # The state one period after the last command is the clip's last frame.
     period = float(np.median(np.diff(ticks[:, 0])))
-    at = np.r_[ticks[:, 0], ticks[-1, 0] + period]
+    # On a fault, the last state is the one the guard read: the newest at the fault's
+    # tick, which over DDS can come a few ms after the period (a late tick).
+    last = max(ticks[-1, 0] + period, _fault_time(summary) or 0.0)
+    at = np.r_[ticks[:, 0], last]
     frames = np.r_[ticks[:, 1], min(ticks[-1, 1] + 1, clip.frames - 1)].astype(int)
     # The newest recorded state at each of those times; the last time is a sum, which can
     # round below the physics step it names and pick the step before (the one a guard
@@ -56,3 +59,10 @@ def score_run(record: dict, summary: dict, clip: Clip, body_names: list[str],
         return dataclasses.replace(metrics, success=False,
                                    failure_cause=summary.get("fault") or "stopped")
     return metrics
+
+
+def _fault_time(summary: dict) -> float | None:
+    """When the controller damped on its fault (a transition's time), if it did."""
+    fault = summary.get("fault")
+    return next((float(t) for t, phase, why in summary.get("transitions", [])
+                 if phase == "damping" and why == fault), None) if fault else None
