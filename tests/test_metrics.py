@@ -269,28 +269,25 @@ def test_an_evaluation_reports_how_far_a_policy_drives_a_joint_past_its_stop(g1_
                             joint_pos=np.tile(g1_23.default_joint_pos, (frames, 1)))
     ankle = g1_23.joint_names.index("left_ankle_pitch_joint")
     overrun = {}
-    for push in (0.0, 10.0):  # residual actions: 10 drives the ankle's target far past
+    # Residual actions: 10 drives the ankle's target far past; on the MJCF's soft stops and
+    # on the stiff ones (`ams eval --limits stiff`, task.stiff_joint_limits).
+    for push, stiff in ((0.0, False), (10.0, False), (10.0, True)):
         def make_policy(obs, n, push=push):
             action = torch.zeros(1, n)
             action[0, ankle] = push
             return lambda o: action
-        rollout, = run_rollouts(train_config().task, [clip], ["train"], make_policy)
+        task = dataclasses.replace(train_config().task, stiff_joint_limits=stiff)
+        rollout, = run_rollouts(task, [clip], ["train"], make_policy)
         metrics = evaluate_rollout(rollout)
-        overrun[push] = metrics.joint_overrun_rad
+        overrun[push, stiff] = metrics.joint_overrun_rad
         q = rollout.qpos[:metrics.frames, g1_23.qpos_adr]
         low, high = g1_23.joint_limits[:, 0], g1_23.joint_limits[:, 1]
-        assert overrun[push] == pytest.approx(max(0.0, (low - q).max(), (q - high).max()))
-    # Measured: 0 standing, 0.12 rad past the ankle's upper stop pushed (the guard: 0.05).
-    assert overrun[0.0] < 0.01 and overrun[10.0] > 0.05
-    # On the stiff stops (`ams eval --limits stiff`, task.stiff_joint_limits) the same
-    # push takes it 0.009 rad past.
-    def pushed(obs, n):
-        action = torch.zeros(1, n)
-        action[0, ankle] = 10.0
-        return lambda o: action
-    stiff = dataclasses.replace(train_config().task, stiff_joint_limits=True)
-    rollout, = run_rollouts(stiff, [clip], ["train"], pushed)
-    assert evaluate_rollout(rollout).joint_overrun_rad < 0.02
+        assert overrun[push, stiff] == pytest.approx(
+            max(0.0, (low - q).max(), (q - high).max()))
+    # Measured: 0 standing, 0.12 rad past the ankle's upper stop pushed (the guard: 0.05),
+    # 0.009 on the stiff stops.
+    assert overrun[0.0, False] < 0.01 and overrun[10.0, False] > 0.05
+    assert overrun[10.0, True] < 0.02
     bad = run_ams("eval", "--policy", "nowhere", "--motions", "nowhere", "--out", "x",
                   "--limits", "hard")
     assert bad.returncode == 2 and "--limits must be one of trained, soft, stiff" in bad.stderr
