@@ -14,7 +14,7 @@ with r_poor = (e − τ_poor)/(e_max − τ_poor) and r_good = (τ_good − e)/(
 e_max, e_min the extremes among the successful motions of this evaluation. Then normalise,
 clamp to p_min = λ/N and renormalise. Motions not seen since the last update keep p_i.
 
-Two departures, each a setting and on by default (README "Milestone 2": why a synthetic
+Two departures, each a setting and on by default (docs/experiments.md "Milestone 2": why a synthetic
 clip is lost late; paired 60-minute runs on two seeds, M60as/M60bf2 and M60as1/M60bf2s1,
 mean frame-0 success over iterations 1,000-2,500 44.4 % against 35.8 %):
 ``rank_within_source`` takes the percentiles among the successful motions of the same data
@@ -56,8 +56,8 @@ class AdaptiveSamplingConfig:
     # λ: p_min = λ / N; the paper does not state it. At 0.2 a clip just tracked fell to
     # p_min within ~200 iterations and was lost again (9 clips: 0 % success from iteration
     # 2,200 on, the three failing MoCap clips holding 68 % of the samples); 0.5 keeps it at
-    # ≥ 5.6 % (paired runs, README "Milestone 2": success 24 % vs 9 % over iterations
-    # 1,500-2,400, and 55.6 % at the 60 minutes' best).
+    # ≥ 5.6 % (paired runs, docs/experiments.md "Milestone 2": success 24 % vs 9 % over
+    # iterations 1,500-2,400, and 55.6 % at the 60 minutes' best).
     min_prob_factor: float = 0.5
     fail_rate: float = 0.5  # a motion failed when more than this share of its episodes did
     rank_within_source: bool = True  # percentiles per data source (module docstring)

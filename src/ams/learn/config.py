@@ -80,12 +80,12 @@ class TrainConfig:
     # (None: the whole rollout, rsl-rl's one step per pass). At 128 envs a rollout is
     # 3,072 labelled states; 2 × 6 steps instead of 1 cost 0.04 s per iteration and, from
     # the same teacher in 20 minutes, raised the student's best success 22.2 → 55.6 %, the
-    # teacher's (README "Milestone 2", the student).
+    # teacher's (docs/experiments.md "Milestone 2", the student).
     # 4 passes and a 512-256-128 student (the laptop teacher's net is 256-128-128): from
     # M60e3s0 in 20 minutes, 88.9 % in all four runs at 2 passes and the teacher's size
     # (each sank onto the stance ankle's limit in the deepest one-leg squat) -> 100 %, the
-    # teacher's, at seed 0, 77.8 and 88.9 % at seeds 1 and 2 (README "Milestone 3 on
-    # M60e3s0"). A new student takes these (DISTILL_FIELDS) from today's
+    # teacher's, at seed 0, 77.8 and 88.9 % at seeds 1 and 2 (docs/experiments.md
+    # "Milestone 3 on M60e3s0"). A new student takes these (DISTILL_FIELDS) from today's
     # defaults or --set, not from its teacher's config.json, where they were never used.
     distill_epochs: int = 4
     distill_gradient_length: int | None = 4
@@ -172,7 +172,8 @@ class Budget:
 # On a CPU with AMX the bfloat16 update is 27 % faster (`ams bench train`) and steps the
 # policy where the float32 one does (cosine 0.999 from the same rollout).
 # The rate falling to a tenth over the time budget, paired with a constant one on the
-# milestone-2 library (README), raised the best frame-0 success 55.6 -> 66.7 % in 60 min.
+# milestone-2 library (docs/experiments.md, "Milestone 2"), raised the best frame-0
+# success 55.6 -> 66.7 % in 60 min.
 # 3 PPO epochs instead of 5: the float32 update, the larger part of an iteration on a CPU
 # without bfloat16, costs 0.28 s instead of 0.52, and on the milestone-2 library both
 # 60-minute runs (seeds 1 and 2) reached 88.9 % (5 epochs: 88.9 and 66.7 %, seeds 1, 0).

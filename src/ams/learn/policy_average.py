@@ -4,7 +4,8 @@ On the laptop budget the frame-0 success of the raw policy swings between neighb
 evaluations (a clip tracked end to end at one is lost 50 iterations later). Averaging the
 weights of the last ~100 iterations keeps what they share: on M60d's checkpoints, windows of
 five averaged checkpoints (200 iterations) tracked 2.2 of 9 clips end to end and 48 % of the
-frames where the single checkpoints tracked 0.8 and 41 % (README, "Milestone 2").
+frames where the single checkpoints tracked 0.8 and 41 % (docs/experiments.md,
+"Milestone 2").
 
 torch's AveragedModel keeps the copy; the decay warms up from 0 (as TensorFlow's
 ExponentialMovingAverage does) so that early iterations are not dominated by the untrained

@@ -41,8 +41,8 @@ class RewardTerm:
 class CommandConfig:
     anchor_body: str = "torso_link"
     # Teacher look-ahead in policy steps: to 0.5 s, so a one-leg hold's weight shift is seen
-    # coming (paired 60-minute runs, README "Milestone 2": (1, 2, 4, 8) tracked 1,599 of
-    # 3,755 frames and 1 of 9 clips, this 1,818 and 2 of 9).
+    # coming (paired 60-minute runs, docs/experiments.md "Milestone 2": (1, 2, 4, 8) tracked
+    # 1,599 of 3,755 frames and 1 of 9 clips, this 1,818 and 2 of 9).
     future_steps: tuple[int, ...] = LOOK_AHEAD_STEPS
     init_joint_noise: float = 0.05  # rad, added to the reference joints at reset
     init_root_noise: float = 0.02  # m, xy
@@ -62,7 +62,7 @@ class CommandConfig:
     # A robot's command latency, in physics substeps (5 ms each) of each policy period
     # before the new PD targets act, drawn per episode from this range (inclusive; below
     # the decimation). Over DDS a command computed from a state lands at least one physics
-    # step later (README, Deployment). (0, 0): none, as MuJoCo steps it.
+    # step later (docs/experiments.md, "Deployment runs"). (0, 0): none, as MuJoCo steps it.
     latency_substeps: tuple[int, int] = (0, 0)
     # The share of episode starts at frame 0 of their clip with the robot at rest (zero
     # root and joint velocities), where a deployed policy takes over from the held pose;
@@ -94,8 +94,8 @@ class ObservationConfig:
     # to the robot's anchor, all read from the clip as the teacher's future frames are
     # (the teacher sees 0.5 s ahead). () = the current frame only; a streamed reference
     # (teleoperation) has no future frames: distil its student with (). The teacher's steps
-    # by default (paired 20-minute students of M60bf2, README "Milestone 3": 66.7 % against
-    # 33.3 % without, the MoCap clips 2 of 3 against 0).
+    # by default (paired 20-minute students of M60bf2, docs/experiments.md "Milestone 3 on
+    # M60bf2": 66.7 % against 33.3 % without, the MoCap clips 2 of 3 against 0).
     student_future_steps: tuple[int, ...] = LOOK_AHEAD_STEPS
     # The base state a G1 has only from a state estimator: the reference anchor's position
     # in the robot's anchor frame and the pelvis's linear velocity in its own frame
@@ -182,8 +182,8 @@ GENERAL_TERMS: tuple[RewardTerm, ...] = (
 # The paper's balance priors (synthetic clips only): the CoM inside the support region,
 # the CoM where the reference has it over its feet ("centre-of-mass alignment", σ: 3 cm;
 # with it both clips of seed 11 and of seed 12 were tracked end to end within 20 laptop
-# minutes, without it no run tracked both: README, "Learning on a laptop"), contacts as
-# labelled.
+# minutes, without it no run tracked both: docs/experiments.md, "Both clips end to end in
+# 20 minutes"), contacts as labelled.
 BALANCE_PRIORS: tuple[RewardTerm, ...] = (
     RewardTerm("com_support", 1.0, 0.0025, prior=True),
     RewardTerm("com_alignment", 1.0, 0.001, prior=True),
