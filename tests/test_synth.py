@@ -17,6 +17,7 @@ from ams.robot.kinematics import forward_kinematics
 from ams.robot.support import support_distance
 from ams.synth.config import SynthConfig, layout_config
 from ams.synth.generate import Generator, Outcome
+from ams.synth.limits import generator_limits
 from ams.synth.references import build_references
 from ams.synth.sampling import clip_rng, sample_clip
 from ams.synth.solver import band_to_dense
@@ -161,12 +162,18 @@ def test_infeasible_target_rejected_with_reason(generator: Generator) -> None:
 def test_joint_limits_and_library_format(generator: Generator,
                                          accepted: list[Outcome]) -> None:
     """Clips stay inside the soft joint ranges, where the tracking task's joint-limit
-    penalty is zero: a tracked reference is never penalised for being tracked."""
+    penalty is zero: a tracked reference is never penalised for being tracked; the ankle
+    pitches keep the wider margin the generator gives them from their stops."""
     from ams.task.config import task_preset
     from ams.task.env import TrackingEnv
 
-    low, high = generator.robot.soft_joint_limits.T
-    assert np.all(low > generator.robot.joint_limits[:, 0])
+    robot = generator.robot
+    low, high = generator_limits(robot, CFG).T
+    soft_low, soft_high = robot.soft_joint_limits.T
+    assert np.all(low >= soft_low) and np.all(high <= soft_high)
+    ankle = np.array(["ankle_pitch" in name for name in robot.joint_names])
+    assert ankle.sum() == 2
+    assert np.all(low[ankle] > soft_low[ankle] + 0.05) and np.all(high[ankle] < soft_high[ankle])
     env = TrackingEnv(task_preset("ams"), generator.robot, [accepted[0].clip], 1)
     np.testing.assert_allclose(env.spec.soft_limits.numpy(), generator.robot.soft_joint_limits,
                                atol=1e-6)  # the penalty's range is this range

@@ -17,6 +17,7 @@ from scipy.spatial.transform import Rotation
 from ams.robot import Robot
 from ams.robot.dynamics import GRAVITY
 from ams.synth.config import SynthConfig
+from ams.synth.limits import generator_limits
 from ams.synth.references import References
 
 # Row layout of the per-frame residual block.
@@ -41,7 +42,7 @@ class Problem:
         hinge = [j for j in range(model.njnt) if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
         self.joint_dof = model.jnt_dofadr[hinge].copy()
         self.joint_qpos = robot.qpos_adr.copy()
-        self.low, self.high = robot.soft_joint_limits.T  # inside the task's penalty
+        self.low, self.high = generator_limits(robot, cfg).T
         self.datas = [mujoco.MjData(model) for _ in range(self.frames)]
         self.sites = [model.site(s).id for s in robot.foot_sites]
         collide = [g for g in range(model.ngeom)

@@ -16,6 +16,7 @@ from scipy.spatial.transform import Rotation
 from ams.motion import quat
 from ams.robot import Robot
 from ams.synth.config import SynthConfig
+from ams.synth.limits import generator_limits
 
 LEG_JOINTS = ("hip_pitch", "hip_roll", "hip_yaw", "knee", "ankle_pitch", "ankle_roll")
 
@@ -58,7 +59,7 @@ def initial_pose(robot: Robot, cfg: SynthConfig, rng: np.random.Generator) -> np
     model = robot.model
     joints = robot.default_joint_pos.copy()
     leg = {f"{side}_{j}_joint" for side in ("left", "right") for j in LEG_JOINTS}
-    low, high = robot.soft_joint_limits.T
+    low, high = generator_limits(robot, cfg).T
     for j, name in enumerate(robot.joint_names):
         if name in leg:
             continue

@@ -18,6 +18,7 @@ from ams.robot.g1 import FOOT_FRICTION
 from ams.robot.kinematics import forward_kinematics
 from ams.robot.support import support_distance
 from ams.synth.config import SynthConfig
+from ams.synth.limits import generator_limits
 from ams.synth.references import References
 from ams.synth.sampling import Sample
 
@@ -99,7 +100,7 @@ def validate_segment(robot: Robot, cfg: SynthConfig, sample: Sample, refs: Refer
     d = support_distance(robot, kin.com[:, :2], feet_pos, feet_mat, contacts)
     deepest, other, bodies = contact_depths(robot, q, sample.support)
     joints = q[:, robot.qpos_adr]
-    low, high = robot.soft_joint_limits.T
+    low, high = generator_limits(robot, cfg).T
     excess = np.maximum(low - joints, joints - high)
     speed = np.abs(np.diff(joints, axis=0)) * cfg.fps / robot.velocity_limit
     numbers = {
