@@ -170,6 +170,7 @@ def test_joint_limits_and_library_format(generator: Generator,
     robot = generator.robot
     low, high = generator_limits(robot, CFG).T
     soft_low, soft_high = robot.soft_joint_limits.T
+    assert np.all(soft_low > robot.joint_limits[:, 0])
     assert np.all(low >= soft_low) and np.all(high <= soft_high)
     ankle = np.array(["ankle_pitch" in name for name in robot.joint_names])
     assert ankle.sum() == 2

@@ -26,7 +26,6 @@ from ams.motion.library import Library
 from ams.robot import load_robot
 from ams.robot.g1 import DEFAULT_ROBOT
 from ams.synth.config import SynthConfig
-from ams.synth.limits import generator_limits
 from ams.synth.optimise import optimise
 from ams.synth.problem import Problem, pin_support
 from ams.synth.references import References, build_references
@@ -67,7 +66,7 @@ class Generator:
         refs = build_references(self.robot, self.cfg, sample)
         q, _, _ = optimise(self.problem, self.lm, sample, refs)
         adr = self.robot.qpos_adr
-        low, high = generator_limits(self.robot, self.cfg).T
+        low, high = self.problem.low, self.problem.high
         violation = float(np.maximum(low - q[:, adr], q[:, adr] - high).max(initial=0.0))
         q[:, adr] = np.clip(q[:, adr], low, high)
         return pin_support(self.problem, q), refs, max(violation, 0.0)
