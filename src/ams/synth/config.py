@@ -39,8 +39,8 @@ class SynthConfig:
     stance_roll: tuple[float, float] = (-0.05, 0.03)
     upper_body_scale: float = 0.35  # upper-body joints ~ U(limits shrunk to this fraction)
     # Share of each ankle pitch's range, about its middle, that generated motions use (the
-    # other joints use the task's soft-limit share, ams.robot.g1.SOFT_LIMIT_FACTOR). Every
-    # one-leg squat the optimiser makes rests its stance ankle on the bound it is given,
+    # other joints use the task's soft-limit share, ams.robot.g1.SOFT_LIMIT_FACTOR). The
+    # deeper one-leg squats rest their stance ankle on the bound the optimiser is given,
     # and under a squat's load the soft ankle (kp 28.5 N·m/rad) lags its target by up to
     # 0.085 rad: at 0.9 (0.07 rad from the stop) the deepest squats sank onto the stop
     # (docs/experiments.md, "The generator's ankle margin").
