@@ -222,7 +222,7 @@ def _hold_feet(robot: Robot, qpos: np.ndarray, target: tuple[np.ndarray, np.ndar
     model, data = robot.model, mujoco.MjData(robot.model)
     dofs = model.jnt_dofadr[[model.joint(robot.joint_names[j]).id for j in legs]]
     adr = robot.qpos_adr[legs]
-    low, high = robot.reference_joint_limits[legs].T  # where smooth_qpos keeps them
+    low, high = robot.soft_joint_limits[legs].T  # where smooth_qpos keeps them
     jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
     out = qpos.copy()
     for t in range(len(qpos)):

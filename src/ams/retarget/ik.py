@@ -16,7 +16,7 @@ import numpy as np
 
 from ams.retarget.targets import FEET, K, RobotSkeleton, Targets
 from ams.robot import Robot
-from ams.robot.g1 import reference_limits
+from ams.robot.g1 import soft_limits
 
 # (frame type, frame name, keypoint or None, position cost, orientation cost)
 TASKS: tuple[tuple[str, str, str | None, float, float], ...] = (
@@ -85,12 +85,9 @@ def _ik_model(robot_name: str, mjcf: str) -> mujoco.MjModel:
                      if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{side}_{n}") >= 0)
         spec.body(wrist).add_site(name=f"ams_{side}_wrist", pos=[0.0, 0.0, 0.0])
     ik = spec.compile()
-    # The IK keeps every joint inside the range reference motions keep to: the soft range
-    # the tracking task does not penalise, the ankle pitches tighter (g1.reference_limits).
-    hinge = np.flatnonzero(ik.jnt_limited.astype(bool)
-                           & (ik.jnt_type == mujoco.mjtJoint.mjJNT_HINGE))
-    ik.jnt_range[hinge] = reference_limits([ik.joint(j).name for j in hinge],
-                                           ik.jnt_range[hinge])
+    # The IK keeps every joint inside the soft range the tracking task does not penalise.
+    hinge = ik.jnt_limited.astype(bool) & (ik.jnt_type == mujoco.mjtJoint.mjJNT_HINGE)
+    ik.jnt_range[hinge] = soft_limits(ik.jnt_range[hinge])
     return ik
 
 

@@ -71,13 +71,13 @@ def lowpass(x: np.ndarray, fps: float, cutoff_hz: float | None = SMOOTHING_HZ) -
 def smooth_qpos(qpos: np.ndarray, robot: Robot, fps: float,
                 cutoff_hz: float | None = SMOOTHING_HZ) -> np.ndarray:
     """Low-pass a free-floating robot's motion: root position, root orientation (sign-
-    continuous quaternions, renormalised) and joints, kept inside the ranges the IK keeps
-    them in (``Robot.reference_joint_limits``)."""
+    continuous quaternions, renormalised) and joints, kept inside the soft ranges the IK
+    keeps them in (where the tracking task's joint-limit penalty is zero)."""
     out = qpos.copy()
     out[:, :3] = lowpass(qpos[:, :3], fps, cutoff_hz)
     quat = lowpass(continuous(qpos[:, 3:7]), fps, cutoff_hz)
     out[:, 3:7] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
-    low, high = robot.reference_joint_limits.T
+    low, high = robot.soft_joint_limits.T
     out[:, robot.qpos_adr] = np.clip(lowpass(qpos[:, robot.qpos_adr], fps, cutoff_hz),
                                      low, high)
     return out

@@ -77,13 +77,6 @@ DEFAULT_ROOT_HEIGHT = 0.76
 # tracking task's joint-limit penalty starts beyond it, so the motions we generate stay
 # inside it (a reference at the hard limit would be penalised for being tracked).
 SOFT_LIMIT_FACTOR = 0.9
-# The share of each ankle pitch's range, about its middle, that reference motions (made by
-# Algorithm 1 or retargeted from MoCap) keep to; the other joints keep to SOFT_LIMIT_FACTOR.
-# A loaded ankle (kp 28.5 N·m/rad) lags its target by up to 0.085 rad in a policy that tracks
-# the clip: from a reference 0.07 rad inside the stop (the 0.9 share) it reaches the stop,
-# where the squats and the MoCap steps that were lost sank (docs/experiments.md, "The
-# generator's ankle margin" and "The retargeter's ankle margin").
-ANKLE_PITCH_SHARE = 0.8
 # How far past its hard limit a joint may go before the deployment guard stops the policy
 # (bridge/controller.py); a training run can end its episodes at the same overrun
 # (task.terminations.joint_overrun), so that what the guard stops counts as a failure there.
@@ -124,16 +117,6 @@ def soft_limits(limits: np.ndarray, factor: float = SOFT_LIMIT_FACTOR) -> np.nda
     mid = limits.mean(1)
     half = 0.5 * (limits[:, 1] - limits[:, 0]) * factor
     return np.stack([mid - half, mid + half], 1)
-
-
-def reference_limits(joint_names: list[str] | tuple[str, ...], limits: np.ndarray,
-                     ankle_share: float = ANKLE_PITCH_SHARE) -> np.ndarray:
-    """(J, 2) the ranges reference motions keep to: inside the tracking task's joint-limit
-    penalty, the ankle pitches tighter so that a loaded ankle has room to lag."""
-    out = soft_limits(limits)
-    ankle = np.array(["ankle_pitch" in name for name in joint_names], dtype=bool)
-    out[ankle] = soft_limits(limits[ankle], ankle_share)
-    return out
 
 
 def motor_for(joint: str) -> Motor:

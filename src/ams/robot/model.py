@@ -58,11 +58,6 @@ class Robot:
         return g1.soft_limits(self.joint_limits)
 
     @property
-    def reference_joint_limits(self) -> np.ndarray:
-        """(J, 2) the ranges reference clips keep to (``g1.reference_limits``)."""
-        return g1.reference_limits(self.joint_names, self.joint_limits)
-
-    @property
     def mass_kg(self) -> float:
         return float(self.model.body_subtreemass[0])
 

@@ -9,8 +9,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ams.robot.g1 import ANKLE_PITCH_SHARE
-
 
 @dataclass(frozen=True)
 class SynthConfig:
@@ -41,10 +39,12 @@ class SynthConfig:
     stance_roll: tuple[float, float] = (-0.05, 0.03)
     upper_body_scale: float = 0.35  # upper-body joints ~ U(limits shrunk to this fraction)
     # Share of each ankle pitch's range, about its middle, that generated motions use (the
-    # other joints use the task's soft-limit share). The deeper one-leg squats rest their
-    # stance ankle on the bound the optimiser is given; why it is tighter than the others:
-    # ams.robot.g1.ANKLE_PITCH_SHARE.
-    ankle_pitch_share: float = ANKLE_PITCH_SHARE
+    # other joints use the task's soft-limit share, ams.robot.g1.SOFT_LIMIT_FACTOR). The
+    # deeper one-leg squats rest their stance ankle on the bound the optimiser is given,
+    # and under a squat's load the soft ankle (kp 28.5 N·m/rad) lags its target by up to
+    # 0.085 rad: at 0.9 (0.07 rad from the stop) the deepest squats sank onto the stop
+    # (docs/experiments.md, "The generator's ankle margin").
+    ankle_pitch_share: float = 0.8
 
     # Stage-1 weights.
     w_support_pos: float = 2.0e4  # public: 600; ours must keep drift < 5 mm

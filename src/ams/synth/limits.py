@@ -5,11 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 from ams.robot import Robot
-from ams.robot.g1 import reference_limits
+from ams.robot.g1 import soft_limits
 from ams.synth.config import SynthConfig
 
 
 def generator_limits(robot: Robot, cfg: SynthConfig) -> np.ndarray:
-    """(J, 2) the range of each joint that Algorithm 1 may use: the reference ranges of
-    ams.robot.g1.reference_limits, with the ankle pitches at ``cfg.ankle_pitch_share``."""
-    return reference_limits(robot.joint_names, robot.joint_limits, cfg.ankle_pitch_share)
+    """(J, 2) the range of each joint that Algorithm 1 may use: inside the tracking task's
+    joint-limit penalty (ams.robot.g1.soft_limits), the ankle pitches at
+    ``cfg.ankle_pitch_share`` of theirs so that a loaded stance ankle has room to lag."""
+    limits = robot.soft_joint_limits.copy()
+    ankle = np.array(["ankle_pitch" in name for name in robot.joint_names])
+    limits[ankle] = soft_limits(robot.joint_limits[ankle], cfg.ankle_pitch_share)
+    return limits
