@@ -9,6 +9,7 @@ from ams.learn.adaptive_sampling import (
     AdaptiveSamplingConfig,
     MotionOutcomes,
     adjustment,
+    initial_probabilities,
     update_probabilities,
 )
 from ams.learn.reward_shaping import ErrorTable, RewardShapingConfig, update_sigma
@@ -58,6 +59,23 @@ def test_ties_leave_probabilities_unchanged():
 def test_all_failed_keeps_the_distribution():
     p = _update([0.1, 0.2, 0.7], [True] * 3, [1.0, 2.0, 3.0], [1.0, 2.0, 3.0])
     torch.testing.assert_close(p, torch.tensor([0.1, 0.2, 0.7]))
+
+
+def test_the_frames_prior_shares_episodes_by_clip_length_above_the_floor():
+    lengths = torch.tensor([1000, 350, 350, 100])
+    uniform = initial_probabilities(lengths, AdaptiveSamplingConfig(min_prob_factor=0.5))
+    torch.testing.assert_close(uniform, torch.full((4,), 0.25))
+    frames = AdaptiveSamplingConfig(initial="frames", min_prob_factor=0.5)
+    p = initial_probabilities(lengths, frames)
+    # 100/1800 is below p_min = 0.5/4: floored there, the rest shares 0.875 in proportion.
+    torch.testing.assert_close(p, torch.tensor([1000, 350, 350, 0]) / 1700 * 0.875
+                               + torch.tensor([0, 0, 0, 0.125]))
+    assert float(p[0] / p[1]) == pytest.approx(1000 / 350, rel=1e-5) and p[1] == p[2]
+    # While every clip fails, the update keeps the prior.
+    kept = _update(p.tolist(), [True] * 4, [1.0] * 4, [1.0] * 4, cfg=frames)
+    torch.testing.assert_close(kept, p)
+    with pytest.raises(Exception, match="adaptive_sampling.initial"):
+        AdaptiveSamplingConfig(initial="lengths")
 
 
 def test_single_motion_library_stays_at_one():

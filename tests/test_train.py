@@ -366,7 +366,12 @@ def test_the_final_policy_is_evaluated_off_the_interval(library, tmp_path):
     assert scored in ([], [rows[-1]["iteration"]])
 
 
-def test_adaptive_sampling_follows_the_frame_zero_evaluation(g1_23, tmp_path):
+# From 1/2 each: glide ×γ_fail = 0.75 against stand's 0.5 -> 0.6 / 0.4. From the frames
+# prior (20 and 100 frames, p_min = 0.1): 1/6 and 5/6 -> 1.25 against 1/6 -> 0.882 / 0.118.
+@pytest.mark.parametrize("initial, start, after", [("uniform", 0.5, 0.6),
+                                                   ("frames", 5 / 6, 1.25 / (1.25 + 1 / 6))])
+def test_adaptive_sampling_follows_the_frame_zero_evaluation(g1_23, tmp_path, initial,
+                                                             start, after):
     """The paper judges motions by evaluation: a clip that falls from frame 0 gains
     probability over one tracked to its end, whatever the training episodes say."""
     from ams.evaluate.curve import FrameZeroEvaluator
@@ -383,13 +388,17 @@ def test_adaptive_sampling_follows_the_frame_zero_evaluation(g1_23, tmp_path):
                              joint_pos=np.tile(g1_23.default_joint_pos, (frames, 1)))
     cfg = train_config("ams", "laptop", **_teacher(max_iterations=1))
     cfg.eval_interval = 1
+    assert cfg.adaptive_sampling is not None
+    cfg.adaptive_sampling.initial, cfg.adaptive_sampling.min_prob_factor = initial, 0.2
     trainer = Trainer(cfg, [stand, glide], tmp_path / "run")
+    glide_index = trainer.motion_names.index("glide")
+    assert float(trainer.env.adaptive.sampling_probs[glide_index]) == pytest.approx(start)
     assert trainer.train(evaluate=FrameZeroEvaluator(cfg.task, trainer.clips)) \
         == "max_iterations"
     row = json.loads((tmp_path / "run" / "sampling_history.jsonl").read_text().splitlines()[-1])
     probs = dict(zip(row["motions"], row["probs"], strict=True))
-    assert row["iteration"] == 1 and probs["glide"] == pytest.approx(0.6, abs=1e-6)
-    assert probs["stand"] == pytest.approx(0.4, abs=1e-6)
+    assert row["iteration"] == 1 and probs["glide"] == pytest.approx(after, abs=1e-6)
+    assert probs["stand"] == pytest.approx(1 - after, abs=1e-6)
 
 
 def _rows(run) -> list[dict]:

@@ -63,12 +63,37 @@ class AdaptiveSamplingConfig:
     rank_within_source: bool = True  # percentiles per data source (module docstring)
     refail_share: float | None = 1.0  # a relapsed motion restarts from ≥ this × 1/N
     source: str = "evaluation"  # or "episodes"; see the module's docstring
+    # Where p starts: "uniform", 1/N per clip as in the paper, or "frames", in proportion
+    # to each clip's length, so that every second of motion gets the same share of
+    # episodes (a 20 s clip beside 7 s ones otherwise gets ~3x fewer starts per frame).
+    # While every clip fails, the update's γ_fail keeps this prior; p_min still applies.
+    initial: str = "uniform"
 
     def __post_init__(self) -> None:
         check_choice("adaptive_sampling.source", self.source, SOURCES)
+        check_choice("adaptive_sampling.initial", self.initial, INITIALS)
 
 
 SOURCES = ("evaluation", "episodes")
+INITIALS = ("uniform", "frames")
+
+
+def initial_probabilities(lengths: torch.Tensor, cfg: AdaptiveSamplingConfig) -> torch.Tensor:
+    """p before the first judgement (M,): the chosen prior with every clip at p_min or
+    above, the point the update's clamp-and-renormalise leaves unchanged (so all-failed
+    judgements keep it exactly): floored clips at p_min, the rest in proportion."""
+    weights = torch.ones(len(lengths), dtype=torch.float64) if cfg.initial == "uniform" \
+        else lengths.double().clamp(min=1)
+    p_min = min(cfg.min_prob_factor / len(lengths), 1.0 / len(lengths))
+    floored = torch.zeros(len(lengths), dtype=torch.bool)
+    while True:
+        free = weights * ~floored
+        p = torch.where(floored, torch.full_like(weights, p_min),
+                        free / free.sum() * (1.0 - p_min * int(floored.sum())))
+        below = ~floored & (p < p_min)
+        if not below.any():
+            return p.float()
+        floored |= below
 
 
 def adjustment(e: torch.Tensor, tau_poor: float, tau_good: float, e_max: float, e_min: float,

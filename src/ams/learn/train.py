@@ -18,7 +18,11 @@ from tensordict import TensorDict
 from torch.utils.tensorboard import SummaryWriter
 
 from ams.errors import AmsError
-from ams.learn.adaptive_sampling import MotionOutcomes, update_probabilities
+from ams.learn.adaptive_sampling import (
+    MotionOutcomes,
+    initial_probabilities,
+    update_probabilities,
+)
 from ams.learn.config import TrainConfig, to_dict
 from ams.learn.distributed import (
     ONE_PROCESS,
@@ -121,6 +125,9 @@ class Trainer:
                                   for k, v in self.env.adaptive.sigma.items()})
         self.sigma_defaults = {t.name: float(t.sigma) for t in self.env.spec.terms
                                if t.sigma is not None}
+        if cfg.adaptive_sampling:
+            self.env.adaptive.sampling_probs = initial_probabilities(
+                self.env.bank.lengths, cfg.adaptive_sampling).to(self.env.device)
         self.start_bins = StartBins(self.env.bank.lengths, 1.0 / self.env.step_dt,
                                     cfg.start_bins) if cfg.start_bins else None
         if self.start_bins:
