@@ -74,6 +74,12 @@ def test_the_frames_prior_shares_episodes_by_clip_length_above_the_floor():
     # While every clip fails, the update keeps the prior.
     kept = _update(p.tolist(), [True] * 4, [1.0] * 4, [1.0] * 4, cfg=frames)
     torch.testing.assert_close(kept, p)
+    # The square-root prior: 1000 and 100 frames weigh sqrt(10):1, none below p_min here.
+    root = initial_probabilities(lengths, AdaptiveSamplingConfig(initial="sqrt_frames",
+                                                                 min_prob_factor=0.5))
+    torch.testing.assert_close(root, lengths.double().sqrt().div(lengths.double().sqrt().sum())
+                               .float())
+    assert float(root[0] / root[3]) == pytest.approx(10 ** 0.5, rel=1e-5)
     with pytest.raises(Exception, match="adaptive_sampling.initial"):
         AdaptiveSamplingConfig(initial="lengths")
 

@@ -65,7 +65,9 @@ class AdaptiveSamplingConfig:
     source: str = "evaluation"  # or "episodes"; see the module's docstring
     # Where p starts: "uniform", 1/N per clip as in the paper, or "frames", in proportion
     # to each clip's length, so that every second of motion gets the same share of
-    # episodes (a 20 s clip beside 7 s ones otherwise gets ~3x fewer starts per frame).
+    # episodes (a 20 s clip beside 7 s ones otherwise gets ~3x fewer starts per frame),
+    # or "sqrt_frames", in proportion to its square root, halfway between the two on a log
+    # scale (the 20 s clip ~1.7x a 7 s one instead of 3x or 1x; docs/experiments.md).
     # While every clip fails, the update's γ_fail keeps this prior; p_min still applies.
     initial: str = "uniform"
 
@@ -75,15 +77,16 @@ class AdaptiveSamplingConfig:
 
 
 SOURCES = ("evaluation", "episodes")
-INITIALS = ("uniform", "frames")
+INITIALS = ("uniform", "frames", "sqrt_frames")
 
 
 def initial_probabilities(lengths: torch.Tensor, cfg: AdaptiveSamplingConfig) -> torch.Tensor:
     """p before the first judgement (M,): the chosen prior with every clip at p_min or
     above, the point the update's clamp-and-renormalise leaves unchanged (so all-failed
     judgements keep it exactly): floored clips at p_min, the rest in proportion."""
-    weights = torch.ones(len(lengths), dtype=torch.float64) if cfg.initial == "uniform" \
-        else lengths.double().clamp(min=1)
+    weights = {"uniform": torch.ones(len(lengths), dtype=torch.float64),
+               "frames": lengths.double().clamp(min=1),
+               "sqrt_frames": lengths.double().clamp(min=1).sqrt()}[cfg.initial]
     p_min = min(cfg.min_prob_factor / len(lengths), 1.0 / len(lengths))
     floored = torch.zeros(len(lengths), dtype=torch.bool)
     while True:
