@@ -154,6 +154,10 @@ def test_play_from_the_bridges_start_runs_its_auto_start_in_lockstep(runs):
     result = run_ams("play", args[0], "--motion", args[1], "--start", "sideways")
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert result.returncode == 2 and len(lines) == 1 and "--start" in lines[0]
+    # Over DDS the latency is the processes' own: a simulated one on top is refused.
+    result = run_ams("play", args[0], "--motion", args[1], "--start", "dds", "--latency-ms", "5")
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 2 and len(lines) == 1 and "--latency-ms" in lines[0]
 
 
 def _auto_start(policy, robot, clip, cfg=None):
@@ -257,28 +261,38 @@ def test_a_run_a_guard_stopped_is_not_tracked_end_to_end(g1_23):
 
 @pytest.mark.slow
 def test_the_policy_tracks_in_the_robot_sim_as_in_play(runs, g1_23, tmp_path):
+    """`ams play --start dds`: the clip through `ams robot sim` and `ams deploy
+    --auto-start`, two processes on DDS, scored from the robot's record as ams play scores
+    its own rollout."""
     from ams.bridge.score import score_run
 
     # The band lets go a quarter of a second after the policy starts (auto start: the
     # policy at 3 s after the first stiff command, the band's default release): released at
     # that very instant, the robot sagged into the first frames or not by the two processes'
     # timing, and the outcome with it; released before, it falls in the hold.
-    robot = _robot_sim(tmp_path, "--band", "3.25")
-    summary = _finish(robot, _deploy(runs, tmp_path, policy="student_zero.onnx"), tmp_path)
+    policy_path = runs / "student_zero.onnx"
+    clip_path = runs / "lib" / "standing.npz"
+    result = play_policy(policy_path, clip_path, tmp_path, start="dds", band_s=3.25)
+    mine = result["clips"][0]
+    summary = json.loads((tmp_path / "dds" / "standing.json").read_text())
     clip = Library.open(runs / "lib").load("standing")
     assert summary["phase"] == "done" and summary["fault"] is None
     assert summary["frames_run"] == clip.frames - 1 and summary["crc_dropped"] == 0
-    policy = load_policy_file(runs / "student_zero.onnx")
-    with np.load(tmp_path / "robot.npz") as record:
-        mine = score_run(dict(record), summary, clip, g1_23.body_names, policy.body_names,
-                         g1_23.foot_bodies)
-    played = play_policy(runs / "student_zero.onnx", runs / "lib" / "standing.npz")["clips"][0]
-    assert mine.success == played["success"] and mine.frames == played["frames"]
+    played = play_policy(policy_path, clip_path)["clips"][0]
+    assert mine["success"] == played["success"] and mine["frames"] == played["frames"]
     # ams play starts on the clip's first state; here the robot leaves the band with its legs
     # unloaded, the PD's sag under gravity still in them (~0.06 rad at the hips), so errors
     # grow faster; the exact equality of the two paths is the lockstep test's.
-    assert mine.g_mpjpe_mm < played["g_mpjpe_mm"] + 100.0
+    assert mine["g_mpjpe_mm"] < played["g_mpjpe_mm"] + 100.0
     assert summary["command_hz"] > 40 and summary["state_hz"] > 100
+    # The files written are the run's: the record kept beside the log scores the same.
+    policy = load_policy_file(policy_path)
+    with np.load(tmp_path / "dds" / "standing.npz") as record:
+        again = score_run(dict(record), summary, clip, g1_23.body_names, policy.body_names,
+                          g1_23.foot_bodies, g1_23.joint_limits)
+    assert again.g_mpjpe_mm == pytest.approx(mine["g_mpjpe_mm"])
+    assert result["start"] == "dds" and result["groups"]["all"]["motions"] == 1
+    assert (tmp_path / "play_per_clip.csv").exists()
 
 
 def _lockstep(policy_path, lib, robot, estimator="perfect"):

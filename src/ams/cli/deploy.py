@@ -52,10 +52,15 @@ def play(
         help="exact: each clip from its first state (the training's start); bridge: as "
              "ams deploy --auto-start on ams robot sim (damping, the move to the clip's "
              "first pose and the hold on the lowering band, then the policy), the "
-             "controller and the robot sim on one simulated clock, no DDS.")] = "exact",
+             "controller and the robot sim on one simulated clock, no DDS; dds: the same as "
+             "two real processes, ams robot sim and ams deploy --auto-start on loopback in "
+             "real time (CycloneDDS: ams robot setup), their records under --out/dds.")
+    ] = "exact",
     stiff_limits: Annotated[bool, typer.Option(
         help="The joints' stops as stiff as MuJoCo keeps stable at its step (the MJCF's "
              "are soft: a loaded ankle sinks 0.1 rad past), nearer a robot's.")] = False,
+    domain: Annotated[int, typer.Option(help="With --start dds: the two processes' DDS "
+                                             "domain.")] = 1,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Sim2sim in MuJoCo from the ONNX file alone (onnxruntime, no torch): each clip from
@@ -63,7 +68,7 @@ def play(
     from ams.deploy.run import play_policy
 
     result = play_policy(policy, motion, out, split, estimator, latency_ms, start,
-                         stiff_limits)
+                         stiff_limits, domain)
     if as_json:
         print(json.dumps(result))
         return

@@ -16,29 +16,35 @@ from ams.motion.library import Library
 from ams.robot import load_robot
 from ams.task.config import check_choice
 
-STARTS = ("exact", "bridge")
+STARTS = ("exact", "bridge", "dds")
 
 
 def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
                 split: str | None = None, estimator: str = "perfect",
-                latency_ms: float = 0.0, start: str = "exact", stiff_limits: bool = False
-                ) -> dict:
+                latency_ms: float = 0.0, start: str = "exact", stiff_limits: bool = False,
+                domain: int = 1, band_s: float | None = None) -> dict:
     """Metrics per clip and over all of them (the layout of ``ams eval``'s groups);
     ``estimator``: a base-state policy's (ams.deploy.play.ESTIMATORS); ``latency_ms``:
     the command latency (Player); ``start``: ``exact``, each clip from its first state,
     or ``bridge``, the bridge's auto start and controller in lockstep
-    (ams.bridge.lockstep), where a base-state policy runs on the controller's filter;
+    (ams.bridge.lockstep), where a base-state policy runs on the controller's filter, or
+    ``dds``, `ams robot sim` and `ams deploy --auto-start` as two processes on DDS
+    ``domain`` (ams.bridge.processes; their records under ``out``/dds, ``band_s`` the
+    robot sim's band);
     ``stiff_limits``: the joints' stops as stiff as MuJoCo keeps stable
     (ams.robot.model.stiffen_joint_limits)."""
     check_choice("--start", start, STARTS)
+    if start == "dds" and latency_ms:
+        raise AmsError("--latency-ms: with --start dds the latency is the two processes' own")
     policy = load_policy_file(policy_path)
     robot = load_robot(policy.robot)
     if motion.is_dir():
         library = Library.open(motion)
         names = [n for n, e in library.entries.items() if split in (None, e.split)]
         clips = [(library.load(n), library.entries[n].split) for n in names]
+        files = [library.path(n) for n in names]
     elif motion.suffix == ".npz":
-        clips = [(load_clip(motion), "train")]
+        clips, files = [(load_clip(motion), "train")], [motion]
     else:
         raise AmsError(f"--motion {motion}: a clip (.npz) or a library folder")
     if not clips:
@@ -55,6 +61,17 @@ def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
         sim_cfg = RobotSimConfig(stiff_limits=stiff_limits)
         metrics = [bridge_rollout(policy, robot, clip, s, latency_ms, sim_cfg=sim_cfg)
                    for clip, s in clips]
+        estimator = "controller"
+    elif start == "dds":
+        import tempfile
+
+        from ams.bridge.processes import process_rollout
+
+        with tempfile.TemporaryDirectory() as scratch:
+            workdir = out / "dds" if out is not None else Path(scratch)
+            metrics = [process_rollout(policy_path, policy, robot, clip, path, s, workdir,
+                                       domain, stiff_limits, band_s)
+                       for (clip, s), path in zip(clips, files, strict=True)]
         estimator = "controller"
     else:
         metrics = [evaluate_rollout(play_clip(player, clip, s)) for clip, s in clips]
