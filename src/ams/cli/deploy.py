@@ -68,7 +68,7 @@ def play(
     from ams.deploy.run import play_policy
 
     result = play_policy(policy, motion, out, split, estimator, latency_ms, start,
-                         stiff_limits, domain)
+                         stiff_limits, domain, progress=None if as_json else console.print)
     if as_json:
         print(json.dumps(result))
         return

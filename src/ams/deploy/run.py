@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 from ams.atomic import write_text_atomic
@@ -22,7 +23,8 @@ STARTS = ("exact", "bridge", "dds")
 def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
                 split: str | None = None, estimator: str = "perfect",
                 latency_ms: float = 0.0, start: str = "exact", stiff_limits: bool = False,
-                domain: int = 1, band_s: float | None = None) -> dict:
+                domain: int = 1, band_s: float | None = None,
+                progress: Callable[[str], object] | None = None) -> dict:
     """Metrics per clip and over all of them (the layout of ``ams eval``'s groups);
     ``estimator``: a base-state policy's (ams.deploy.play.ESTIMATORS); ``latency_ms``:
     the command latency (Player); ``start``: ``exact``, each clip from its first state,
@@ -30,7 +32,7 @@ def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
     (ams.bridge.lockstep), where a base-state policy runs on the controller's filter, or
     ``dds``, `ams robot sim` and `ams deploy --auto-start` as two processes on DDS
     ``domain`` (ams.bridge.processes; their records under ``out``/dds, ``band_s`` the
-    robot sim's band);
+    robot sim's band; ``progress`` hears of each clip as it ends, minutes of real time);
     ``stiff_limits``: the joints' stops as stiff as MuJoCo keeps stable
     (ams.robot.model.stiffen_joint_limits)."""
     check_choice("--start", start, STARTS)
@@ -67,11 +69,17 @@ def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
 
         from ams.bridge.processes import process_rollout
 
+        metrics = []
         with tempfile.TemporaryDirectory() as scratch:
             workdir = out / "dds" if out is not None else Path(scratch)
-            metrics = [process_rollout(policy_path, policy, robot, clip, path, s, workdir,
-                                       domain, stiff_limits, band_s)
-                       for (clip, s), path in zip(clips, files, strict=True)]
+            for (clip, s), path in zip(clips, files, strict=True):
+                metrics.append(process_rollout(policy_path, policy, robot, clip, path, s,
+                                               workdir, domain, stiff_limits, band_s))
+                if progress is not None:
+                    m = metrics[-1]
+                    progress(f"{clip.name}: {'tracked' if m.success else m.failure_cause} "
+                             f"({m.frames} of {clip.frames - 1} frames, g-MPJPE "
+                             f"{m.g_mpjpe_mm:.0f} mm)")
         estimator = "controller"
     else:
         metrics = [evaluate_rollout(play_clip(player, clip, s)) for clip, s in clips]
