@@ -293,6 +293,9 @@ def test_the_policy_tracks_in_the_robot_sim_as_in_play(runs, g1_23, tmp_path):
     assert again.g_mpjpe_mm == pytest.approx(mine["g_mpjpe_mm"])
     assert result["start"] == "dds" and result["groups"]["all"]["motions"] == 1
     assert (tmp_path / "play_per_clip.csv").exists()
+    sim_says = (tmp_path / "dds" / "standing.robot_sim.txt").read_text()
+    assert "real_time_factor" in sim_says and "done" in (tmp_path / "dds" /
+                                                         "standing.deploy.txt").read_text()
 
 
 def _lockstep(policy_path, lib, robot, estimator="perfect"):

@@ -61,6 +61,10 @@ def process_rollout(policy_path: Path, policy: PolicyFile, robot: Robot, clip: C
     finally:
         sim.send_signal(signal.SIGINT)  # it writes its record on the way out
         sim_out, _ = sim.communicate(timeout=120)
+    # Both processes' own output beside the record: the robot sim's real-time factor says
+    # whether the CPU kept its clock, ams deploy's line its late commands and loop times.
+    (workdir / f"{clip.name}.robot_sim.txt").write_text(sim_out)
+    (workdir / f"{clip.name}.deploy.txt").write_text(deploy.stdout + deploy.stderr)
     if deploy.returncode != 0 or not log.exists():
         why = _last_line(deploy.stdout + deploy.stderr)
         raise AmsError(f"{clip.name}: ams deploy failed: {why}")
