@@ -40,7 +40,8 @@ def process_rollout(policy_path: Path, policy: PolicyFile, robot: Robot, clip: C
                     band_s: float | None = None) -> RolloutMetrics:
     """Run ``clip_path`` (the file of ``clip``) through `ams robot sim --record` and `ams
     deploy --auto-start --log`, both kept in ``workdir`` as ``<clip>.npz`` and
-    ``<clip>.json``; the metrics as ``split``. ``band_s``: the robot sim's band (None: its
+    ``<clip>.json``, with each process's output as ``<clip>.robot_sim.txt`` and
+    ``<clip>.deploy.txt``; the metrics as ``split``. ``band_s``: the robot sim's band (None: its
     default, which lets go as the policy starts)."""
     workdir.mkdir(parents=True, exist_ok=True)
     record, log = workdir / f"{clip.name}.npz", workdir / f"{clip.name}.json"
