@@ -7,3 +7,10 @@ class AmsError(Exception):
 
 class ClipError(AmsError):
     """A motion file that cannot be read or is not a valid motion."""
+
+
+def last_line(output: str) -> str:
+    """The last non-blank line of a child process's output: the one that says why it failed,
+    for a one-line error."""
+    lines = [line for line in output.strip().splitlines() if line.strip()]
+    return lines[-1] if lines else "no output"

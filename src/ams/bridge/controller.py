@@ -75,6 +75,11 @@ class DeployConfig:
     wait_state_s: float = 10.0  # no state at all for this long: give up
     log: Path | None = None
 
+    @property
+    def auto_start_s(self) -> float:
+        """Seconds from the first state to the policy's first tick under the auto start."""
+        return self.damping_s + self.move_s + self.hold_s
+
 
 @dataclass
 class Measured:

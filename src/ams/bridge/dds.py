@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ams.assets import _run, cache_dir, sha256_file
-from ams.errors import AmsError
+from ams.errors import AmsError, last_line
 
 CYCLONEDDS_VERSION = "0.10.2"
 
@@ -79,8 +79,8 @@ def _unpack_packages() -> None:
             _run(["apt-get", "update", "-qq"], work)
             result = _run(["apt-get", "download", *specs], work)
         if result.returncode != 0:
-            tail = (result.stderr or result.stdout).strip().splitlines()[-1:] or ["-"]
-            raise AmsError(f"could not download CycloneDDS {CYCLONEDDS_VERSION}: {tail[0]}")
+            why = last_line(result.stderr or result.stdout)
+            raise AmsError(f"could not download CycloneDDS {CYCLONEDDS_VERSION}: {why}")
         if root.exists():
             shutil.rmtree(root)
         root.mkdir(parents=True)
@@ -124,8 +124,8 @@ def setup() -> Path:
                                  f"cyclonedds=={CYCLONEDDS_VERSION}"],
                                 env=env, capture_output=True, text=True)
         if result.returncode != 0:
-            tail = (result.stderr or result.stdout).strip().splitlines()[-1:] or ["-"]
-            raise AmsError(f"building cyclonedds=={CYCLONEDDS_VERSION} failed: {tail[0]}")
+            why = last_line(result.stderr or result.stdout)
+            raise AmsError(f"building cyclonedds=={CYCLONEDDS_VERSION} failed: {why}")
     return prefix()
 
 

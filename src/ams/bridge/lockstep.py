@@ -38,8 +38,7 @@ def bridge_rollout(policy: PolicyFile, robot: Robot, clip: Clip, split: str = "t
     sim = RobotSim(robot, sim_cfg or RobotSimConfig())
     dt = sim.model.opt.timestep
     latency_steps = latency_substeps(latency_ms, dt, round(policy.control_period_s / dt))
-    limit_s = (cfg.damping_s + cfg.move_s + cfg.hold_s + cfg.end_s
-               + clip.frames / clip.fps + SLACK_S)
+    limit_s = cfg.auto_start_s + cfg.end_s + clip.frames / clip.fps + SLACK_S
     recording = Recording()
     run_lockstep(ctl, sim, latency_steps, limit_s, recording=recording)
     events = ctl.events

@@ -18,7 +18,7 @@ from ams.bridge import protocol
 from ams.bridge.controller import DeployConfig
 from ams.bridge.score import score_run
 from ams.deploy.policy_file import PolicyFile
-from ams.errors import AmsError
+from ams.errors import AmsError, last_line
 from ams.evaluate.metrics import RolloutMetrics
 from ams.motion.clip import Clip
 from ams.robot.model import Robot
@@ -27,11 +27,6 @@ from ams.robot.model import Robot
 # only a cap for a controller that never finishes (the run ends when `ams deploy` does).
 SIM_MARGIN_S = 30.0
 DEPLOY_TIMEOUT_S = 600.0  # one clip's `ams deploy`; beyond it the run is called hung
-
-
-def auto_start_s(cfg: DeployConfig) -> float:
-    """Seconds from the first state to the policy's first tick under --auto-start."""
-    return cfg.damping_s + cfg.move_s + cfg.hold_s
 
 
 def process_rollout(policy_path: Path, policy: PolicyFile, robot: Robot, clip: Clip,
@@ -48,7 +43,7 @@ def process_rollout(policy_path: Path, policy: PolicyFile, robot: Robot, clip: C
     for stale in (record, log):  # a previous run's files must not be scored as this one's
         stale.unlink(missing_ok=True)
     ams = [sys.executable, "-m", "ams.cli"]
-    duration = auto_start_s(DeployConfig()) + clip.frames / clip.fps + SIM_MARGIN_S
+    duration = DeployConfig().auto_start_s + clip.frames / clip.fps + SIM_MARGIN_S
     sim_args = [*ams, "robot", "sim", "--robot", policy.robot, "--domain", str(domain),
                 "--record", str(record), "--duration", f"{duration:.1f}"]
     sim_args += ["--stiff-limits"] if stiff_limits else []
@@ -67,17 +62,12 @@ def process_rollout(policy_path: Path, policy: PolicyFile, robot: Robot, clip: C
     (workdir / f"{clip.name}.robot_sim.txt").write_text(sim_out)
     (workdir / f"{clip.name}.deploy.txt").write_text(deploy.stdout + deploy.stderr)
     if deploy.returncode != 0 or not log.exists():
-        why = _last_line(deploy.stdout + deploy.stderr)
+        why = last_line(deploy.stdout + deploy.stderr)
         raise AmsError(f"{clip.name}: ams deploy failed: {why}")
     if not record.exists():
-        raise AmsError(f"{clip.name}: ams robot sim wrote no record: {_last_line(sim_out)}")
+        raise AmsError(f"{clip.name}: ams robot sim wrote no record: {last_line(sim_out)}")
     summary = json.loads(log.read_text())
     with np.load(record) as arrays:
         metrics = score_run(dict(arrays), summary, clip, robot.body_names, policy.body_names,
                             robot.foot_bodies, robot.joint_limits)
     return dataclasses.replace(metrics, split=split)
-
-
-def _last_line(text: str) -> str:
-    lines = [line for line in text.strip().splitlines() if line.strip()]
-    return lines[-1] if lines else "no output"

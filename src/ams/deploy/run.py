@@ -65,13 +65,17 @@ def play_policy(policy_path: Path, motion: Path, out: Path | None = None,
                    for clip, s in clips]
         estimator = "controller"
     elif start == "dds":
+        import contextlib
         import tempfile
 
         from ams.bridge.processes import process_rollout
 
         metrics = []
-        with tempfile.TemporaryDirectory() as scratch:
-            workdir = out / "dds" if out is not None else Path(scratch)
+        # The two processes' files: kept under --out, else in a folder that goes with the run.
+        place = (contextlib.nullcontext(str(out / "dds")) if out is not None
+                 else tempfile.TemporaryDirectory())
+        with place as where:
+            workdir = Path(where)
             for (clip, s), path in zip(clips, files, strict=True):
                 metrics.append(process_rollout(policy_path, policy, robot, clip, path, s,
                                                workdir, domain, stiff_limits, band_s))
