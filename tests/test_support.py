@@ -51,6 +51,20 @@ def test_standing_needs_its_weight_under_its_com(g1_23) -> None:
                             clip.contacts, clip.fps)
     assert np.nanmax(report.excursion_m) == 0.0 and not report.airborne.any()
     assert report.summary()["cop_beyond_2cm"] == 0.0
+    assert report.summary()["longest_unsupported_s"] == 0.0
+
+
+def test_weight_with_no_foot_labelled_down_is_unsupported(g1_23) -> None:
+    """A still pose labelled off the floor for 10 of its 30 frames is a 'flight' that needs
+    the robot's weight from the ground: those frames, and only those, are unsupported."""
+    clip = standing_clip(g1_23, frames=30)
+    contacts = clip.contacts.copy()
+    contacts[10:20] = False
+    report = dynamic_report(g1_23, clip.root_pos, clip.root_quat, clip.joint_pos,
+                            contacts, clip.fps)
+    assert np.flatnonzero(report.unsupported).tolist() == list(range(10, 20))
+    assert not report.airborne.any()
+    assert report.summary()["longest_unsupported_s"] == pytest.approx(10 / clip.fps)
 
 
 def _leaning(robot, angle: float, frames: int = 30):
@@ -144,8 +158,11 @@ def test_the_com_support_reward_measures_the_same_distance(g1_23) -> None:
 def test_motion_check_dynamic_reports_each_clip(g1_23, tmp_path) -> None:
     standing_clip(g1_23, frames=30).save(tmp_path / "stand.npz")
     _leaning(g1_23, 0.35).save(tmp_path / "lean.npz")
-    for name, share in (("stand", "0.0%"), ("lean", "100.0%")):
+    hopping = standing_clip(g1_23, frames=30, name="hop")
+    hopping.contacts[5:25] = False
+    hopping.save(tmp_path / "hop.npz")
+    for name, cell in (("stand", "0.0%"), ("lean", "100.0%"), ("hop", "0.40")):
         result = run_ams("motion", "check", "--dynamic", tmp_path / f"{name}.npz")
         assert result.returncode == 0, result.stdout + result.stderr
         row = next(line for line in result.stdout.splitlines() if name in line)
-        assert share in row, result.stdout
+        assert cell in row, result.stdout

@@ -124,11 +124,13 @@ def _print_dynamic(clips: list) -> None:
     from ams.robot.dynamics import dynamic_report
 
     table = Table(Column("clip", no_wrap=True), "source", "CoP >2 cm", ">5 cm", ">10 cm",
-                  "airborne s", "friction μ", title="required ground wrench (inverse dynamics)")
+                  "airborne s", "force, no foot down s", "friction μ",
+                  title="required ground wrench (inverse dynamics)")
     for clip in sorted(clips, key=lambda c: c.name):
         s = dynamic_report(load_robot(clip.robot), clip.root_pos, clip.root_quat,
                            clip.joint_pos, clip.contacts, clip.fps).summary()
         table.add_row(clip.name, clip.source, f"{s['cop_beyond_2cm']:.1%}",
                       f"{s['cop_beyond_5cm']:.1%}", f"{s['cop_beyond_10cm']:.1%}",
-                      f"{s['longest_airborne_s']:.2f}", f"{s['max_friction_ratio']:.2f}")
+                      f"{s['longest_airborne_s']:.2f}", f"{s['longest_unsupported_s']:.2f}",
+                      f"{s['max_friction_ratio']:.2f}")
     (console if console.is_terminal else Console(width=160)).print(table)

@@ -118,11 +118,22 @@ class DynamicReport:
     def longest_airborne_s(self) -> float:
         return longest_run(self.airborne) / self.fps
 
+    @property
+    def unsupported(self) -> np.ndarray:
+        """(T,) bool: frames that need a ground force while no foot is labelled down — a
+        jump whose flight is not a free fall, which no policy can follow as written."""
+        return np.isposinf(self.excursion_m)
+
+    @property
+    def longest_unsupported_s(self) -> float:
+        return longest_run(self.unsupported) / self.fps
+
     def summary(self) -> dict:
         out = {f"cop_beyond_{round(level * 100)}cm": round(self.share_beyond(level), 4)
                for level in EXCURSION_LEVELS_M}
         ratio = self.friction_ratio[np.isfinite(self.friction_ratio)]
         out["longest_airborne_s"] = round(self.longest_airborne_s, 3)
+        out["longest_unsupported_s"] = round(self.longest_unsupported_s, 3)
         out["max_friction_ratio"] = round(float(ratio.max()), 3) if ratio.size else 0.0
         out["max_excursion_m"] = round(float(np.nanmax(self.excursion_m, initial=0.0)), 4)
         return out
