@@ -22,6 +22,7 @@ from ams.retarget.sources import read_bvh, read_joints
 from ams.retarget.stream import MEDIAPIPE_33, MEDIAPIPE_TO_Z_UP, StreamRetargeter
 from ams.retarget.targets import build_targets
 from ams.robot import Robot
+from ams.robot.dynamics import dynamic_report
 
 from .conftest import run_ams
 
@@ -100,6 +101,20 @@ def test_joint_limits_and_speeds_held(cmu_result: Result, g1_23: Robot) -> None:
     for clip in cmu_result.clips:
         assert np.all(clip.joint_pos >= low - 1e-3) and np.all(clip.joint_pos <= high + 1e-3)
         assert np.all(np.abs(clip.joint_vel) <= g1_23.velocity_limit + 1e-3)
+
+
+def test_jumps_are_free_falls(cmu_result: Result, g1_23: Robot) -> None:
+    """01_01's forward jumps, scaled to the G1 in space but not in time, fall at ~0.75 g
+    with the push-off smeared into the air; the flight filter leaves no frame that needs
+    ground force with no foot down (`ams motion check --dynamic`'s column)."""
+    reports = {c.name: r for c, r in zip(cmu_result.clips, cmu_result.flights, strict=True)}
+    assert sum(r.unsupported_before for r in reports.values()) >= 15  # at least one jump
+    for clip in cmu_result.clips:
+        assert reports[clip.name].unsupported_after == 0
+        dynamic = dynamic_report(g1_23, clip.root_pos, clip.root_quat, clip.joint_pos,
+                                 clip.contacts, clip.fps)
+        assert dynamic.longest_unsupported_s == 0.0
+        assert cmu_result.summary()["flight_filter"][clip.name]["unsupported_after"] == 0
 
 
 def test_hands_and_feet_track_the_scaled_human(cmu_result: Result) -> None:

@@ -47,6 +47,10 @@ def retarget(
         "--balance-filter/--no-balance-filter",
         help="Shift each kept clip's pelvis (feet held) so that the centre of pressure its "
              "inverse dynamics needs lies inside the soles on the floor.")] = True,
+    ballistic: Annotated[bool, typer.Option(
+        "--ballistic-flights/--no-ballistic-flights",
+        help="Shift each kept clip's body (feet held where one is down) so that its centre "
+             "of mass falls freely wherever no foot is labelled down.")] = True,
 ) -> None:
     """Retarget human MoCap onto the G1: IK, feet on the floor, feasibility filter.
 
@@ -80,7 +84,7 @@ def retarget(
         require_body_model(body_model)
     paths = list_sources(sources, fmt)
     jobs = [Job(p.resolve(), fmt, robot, fps, out.resolve(), skeleton, scale, source_fps,
-                body_model, up, balance) for p in paths]
+                body_model, up, balance, ballistic) for p in paths]
     with tqdm(total=len(jobs), desc="retarget", unit="clip", file=sys.stderr,
               disable=not sys.stderr.isatty()) as bar:
         def done(row: dict, messages: list[str]) -> None:

@@ -12,6 +12,7 @@ from ams.motion.clip import Clip, clip_from_joints
 from ams.motion.quat import continuous
 from ams.retarget.balance_filter import BalanceFilterReport, balance_filter
 from ams.retarget.feasibility import Measures, Report, Rules, evaluate, measure
+from ams.retarget.flight_filter import FlightFilterReport, flight_filter
 from ams.retarget.ik import FrameIK, solve_clip
 from ams.retarget.skeletons import SkeletonMap
 from ams.retarget.sources import HumanMotion
@@ -31,6 +32,7 @@ class Result:
     qpos: np.ndarray  # (T, nq) all frames, after grounding
     measures: Measures
     balance: list[BalanceFilterReport] = field(default_factory=list)  # one per clip
+    flights: list[FlightFilterReport] = field(default_factory=list)  # one per clip
 
     def summary(self) -> dict:
         """Per-clip numbers, over kept frames (JSON-ready)."""
@@ -50,6 +52,9 @@ class Result:
         if self.balance:
             out["balance_filter"] = {c.name: r.to_json()
                                      for c, r in zip(self.clips, self.balance, strict=True)}
+        if self.flights:
+            out["flight_filter"] = {c.name: r.to_json()
+                                    for c, r in zip(self.clips, self.flights, strict=True)}
         return out
 
 
@@ -119,10 +124,12 @@ def retarget_points(name: str, origin: str, points: np.ndarray, src_fps: float,
                     robot: Robot, fps: float = 50.0, rules: Rules | None = None,
                     ik: FrameIK | None = None,
                     smoothing_hz: float | None = SMOOTHING_HZ,
-                    balance: bool = True) -> Result:
+                    balance: bool = True, ballistic: bool = True) -> Result:
     """Retarget keypoints (T, K, 3) at ``src_fps`` onto ``robot`` at ``fps``, then filter
-    (``smoothing_hz=None``: no low-pass, the raw IK motion); ``balance``: each kept clip
-    through the dynamics filter (`ams.retarget.balance_filter`)."""
+    (``smoothing_hz=None``: no low-pass, the raw IK motion); ``ballistic``: each kept
+    clip's flights made free falls (`ams.retarget.flight_filter`), then ``balance``: its
+    supported frames through the dynamics filter (`ams.retarget.balance_filter`), which
+    leaves flights unaccelerated."""
     ik = ik or FrameIK(robot)
     # Filtered before resampling, so that noise above the new Nyquist rate cannot alias.
     points = lowpass(points, src_fps, smoothing_hz)
@@ -136,9 +143,12 @@ def retarget_points(name: str, origin: str, points: np.ndarray, src_fps: float,
                          targets.foot_pos], axis=1)
     measures = measure(robot, ik.model, qpos, ee, targets.contacts, fps)
     report = evaluate(robot, joint_pos, joint_vel, targets.contacts, measures, fps, rules)
-    clips, balanced = [], []
+    clips, balanced, flights = [], [], []
     for k, (a, b) in enumerate(report.segments):
         piece = qpos[a:b]
+        if ballistic:
+            piece, flown = flight_filter(robot, piece, targets.contacts[a:b], fps)
+            flights.append(flown)
         if balance:
             piece, filtered = balance_filter(robot, piece, targets.contacts[a:b], fps)
             balanced.append(filtered)
@@ -147,7 +157,7 @@ def retarget_points(name: str, origin: str, points: np.ndarray, src_fps: float,
             root_pos=piece[:, :3], root_quat=piece[:, 3:7],
             joint_pos=piece[:, robot.qpos_adr], source="mocap",
             contacts=targets.contacts[a:b]))
-    return Result(name, origin, clips, report, targets, qpos, measures, balanced)
+    return Result(name, origin, clips, report, targets, qpos, measures, balanced, flights)
 
 
 def segment_name(name: str, index: int, count: int) -> str:
@@ -157,7 +167,8 @@ def segment_name(name: str, index: int, count: int) -> str:
 
 def retarget_motion(human: HumanMotion, robot: Robot, fps: float = 50.0,
                     skeleton: SkeletonMap | None = None, rules: Rules | None = None,
-                    ik: FrameIK | None = None, balance: bool = True) -> Result:
+                    ik: FrameIK | None = None, balance: bool = True,
+                    ballistic: bool = True) -> Result:
     """Retarget one human clip (any source) onto ``robot``."""
     return retarget_points(human.name, human.origin, human.keypoints(skeleton), human.fps,
-                           robot, fps, rules, ik, balance=balance)
+                           robot, fps, rules, ik, balance=balance, ballistic=ballistic)

@@ -42,6 +42,7 @@ class Job:
     body_model: Path | None = None
     up: str | None = None
     balance: bool = True  # the dynamics filter on each kept clip
+    ballistic: bool = True  # free-fall flights on each kept clip
 
 
 def read_source(job: Job) -> HumanMotion:
@@ -66,7 +67,7 @@ def run_job(job: Job) -> tuple[dict, list[Clip], list[str]]:
             skeleton: SkeletonMap | None = (load_map(job.skeleton)
                                             if job.skeleton and job.fmt != "bvh" else None)
             result = retarget_motion(human, load_robot(job.robot), job.fps, skeleton,
-                                     balance=job.balance)
+                                     balance=job.balance, ballistic=job.ballistic)
         except AmsError as exc:
             return ({"name": job.path.stem, "source": str(job.path), "frames_in": 0,
                      "frames_kept": 0, "status": "error", "reason": f"error: {exc}",
