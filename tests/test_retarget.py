@@ -103,18 +103,26 @@ def test_joint_limits_and_speeds_held(cmu_result: Result, g1_23: Robot) -> None:
         assert np.all(np.abs(clip.joint_vel) <= g1_23.velocity_limit + 1e-3)
 
 
-def test_jumps_are_free_falls(cmu_result: Result, g1_23: Robot) -> None:
+def test_jumps_are_free_falls_with_the_flight_filter(cmu_result: Result, g1_23: Robot,
+                                                      cmu_points: np.ndarray) -> None:
     """01_01's forward jumps, scaled to the G1 in space but not in time, fall at ~0.75 g
-    with the push-off smeared into the air; the flight filter leaves no frame that needs
-    ground force with no foot down (`ams motion check --dynamic`'s column)."""
-    reports = {c.name: r for c, r in zip(cmu_result.clips, cmu_result.flights, strict=True)}
-    assert sum(r.unsupported_before for r in reports.values()) >= 15  # at least one jump
-    for clip in cmu_result.clips:
-        assert reports[clip.name].unsupported_after == 0
-        dynamic = dynamic_report(g1_23, clip.root_pos, clip.root_quat, clip.joint_pos,
-                                 clip.contacts, clip.fps)
-        assert dynamic.longest_unsupported_s == 0.0
-        assert cmu_result.summary()["flight_filter"][clip.name]["unsupported_after"] == 0
+    with the push-off smeared into the air: by default (no flight filter) frames need
+    ground force with no foot down (`ams motion check --dynamic`'s column); with
+    ``ballistic=True`` none does, and the pieces still pass every clip check."""
+    def unsupported_s(clip) -> float:
+        return dynamic_report(g1_23, clip.root_pos, clip.root_quat, clip.joint_pos,
+                              clip.contacts, clip.fps).longest_unsupported_s
+
+    assert "flight_filter" not in cmu_result.summary()
+    assert max(unsupported_s(c) for c in cmu_result.clips) >= 0.3  # a 0.4 s jump or more
+    flown = retarget_points("cmu_01_01", "01_01.bvh", cmu_points[WINDOW], CMU_FPS, g1_23,
+                            ballistic=True)
+    reports = {c.name: r for c, r in zip(flown.clips, flown.flights, strict=True)}
+    assert sum(r.unsupported_before for r in reports.values()) >= 15
+    for clip in flown.clips:
+        assert reports[clip.name].unsupported_after == 0 and unsupported_s(clip) == 0.0
+        assert flown.summary()["flight_filter"][clip.name]["unsupported_after"] == 0
+        assert check_clip(clip) == []
 
 
 def test_hands_and_feet_track_the_scaled_human(cmu_result: Result) -> None:

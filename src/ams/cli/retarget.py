@@ -50,7 +50,9 @@ def retarget(
     ballistic: Annotated[bool, typer.Option(
         "--ballistic-flights/--no-ballistic-flights",
         help="Shift each kept clip's body (feet held where one is down) so that its centre "
-             "of mass falls freely wherever no foot is labelled down.")] = True,
+             "of mass falls freely wherever no foot is labelled down (higher jumps from "
+             "deeper crouches; off by default, its paired hour tracked no more clips).")]
+    = False,
 ) -> None:
     """Retarget human MoCap onto the G1: IK, feet on the floor, feasibility filter.
 

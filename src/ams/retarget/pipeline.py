@@ -124,12 +124,13 @@ def retarget_points(name: str, origin: str, points: np.ndarray, src_fps: float,
                     robot: Robot, fps: float = 50.0, rules: Rules | None = None,
                     ik: FrameIK | None = None,
                     smoothing_hz: float | None = SMOOTHING_HZ,
-                    balance: bool = True, ballistic: bool = True) -> Result:
+                    balance: bool = True, ballistic: bool = False) -> Result:
     """Retarget keypoints (T, K, 3) at ``src_fps`` onto ``robot`` at ``fps``, then filter
     (``smoothing_hz=None``: no low-pass, the raw IK motion); ``ballistic``: each kept
-    clip's flights made free falls (`ams.retarget.flight_filter`), then ``balance``: its
-    supported frames through the dynamics filter (`ams.retarget.balance_filter`), which
-    leaves flights unaccelerated."""
+    clip's flights made free falls (`ams.retarget.flight_filter`; off by default: the
+    jumps it makes are higher, and its paired hour tracked no more clips), then
+    ``balance``: its supported frames through the dynamics filter
+    (`ams.retarget.balance_filter`), which leaves flights unaccelerated."""
     ik = ik or FrameIK(robot)
     # Filtered before resampling, so that noise above the new Nyquist rate cannot alias.
     points = lowpass(points, src_fps, smoothing_hz)
@@ -168,7 +169,7 @@ def segment_name(name: str, index: int, count: int) -> str:
 def retarget_motion(human: HumanMotion, robot: Robot, fps: float = 50.0,
                     skeleton: SkeletonMap | None = None, rules: Rules | None = None,
                     ik: FrameIK | None = None, balance: bool = True,
-                    ballistic: bool = True) -> Result:
+                    ballistic: bool = False) -> Result:
     """Retarget one human clip (any source) onto ``robot``."""
     return retarget_points(human.name, human.origin, human.keypoints(skeleton), human.fps,
                            robot, fps, rules, ik, balance=balance, ballistic=ballistic)

@@ -42,7 +42,7 @@ class Job:
     body_model: Path | None = None
     up: str | None = None
     balance: bool = True  # the dynamics filter on each kept clip
-    ballistic: bool = True  # free-fall flights on each kept clip
+    ballistic: bool = False  # free-fall flights on each kept clip (opt-in)
 
 
 def read_source(job: Job) -> HumanMotion:
