@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ams.retarget.balance_filter import _kinematics
+from ams.retarget.balance_filter import feet_and_com
 from ams.retarget.flight_filter import flight_filter, unsupported_frames
 from ams.robot.dynamics import GRAVITY
 from ams.robot.floor import floor_problems
@@ -40,8 +40,8 @@ def test_a_slow_hop_becomes_a_free_fall_with_feet_held(g1_23) -> None:
     np.testing.assert_allclose(acc[inner, 2], -GRAVITY, atol=0.5)
     np.testing.assert_allclose(acc[inner, :2], 0.0, atol=0.5)
     # Feet stay where they stood on every supported frame, and nothing enters the floor.
-    before, _, _ = _kinematics(g1_23, qpos)
-    after, _, _ = _kinematics(g1_23, out)
+    before, _, _ = feet_and_com(g1_23, qpos)
+    after, _, _ = feet_and_com(g1_23, out)
     stance = contacts.any(1)
     assert np.abs(after - before)[stance].max() < 0.005
     assert report.max_foot_error_m < 0.005 and report.max_shift_m > 0.02

@@ -80,7 +80,7 @@ def balance_filter(robot: Robot, qpos: np.ndarray, contacts: np.ndarray, fps: fl
     feet = [robot.model.body(b).id for b in robot.foot_bodies]
     legs = np.array([i for i, name in enumerate(robot.joint_names)
                      if any(word in name for word in LEG_JOINT_WORDS)])
-    unfiltered = _kinematics(robot, qpos)
+    unfiltered = feet_and_com(robot, qpos)
     target_feet = unfiltered[:2]
     # A foot can push wherever its sole is on the floor, whatever the human labels said.
     contacts = contacts | (_sole_heights(robot, *target_feet) < FLOOR_TOLERANCE_M)
@@ -89,7 +89,7 @@ def balance_filter(robot: Robot, qpos: np.ndarray, contacts: np.ndarray, fps: fl
     best, best_score, before = out, np.inf, None
     for k in range(cfg.passes + 1):
         # One kinematics pass feeds every measure below (pass 0 is the unfiltered motion).
-        pos, mat, com_z = unfiltered if k == 0 else _kinematics(robot, out)
+        pos, mat, com_z = unfiltered if k == 0 else feet_and_com(robot, out)
         wrench = ground_wrench(robot, out, fps)
         cop, airborne = np.nan_to_num(wrench.cop), wrench.airborne
         supported = ~airborne & contacts.any(1)
@@ -110,14 +110,14 @@ def balance_filter(robot: Robot, qpos: np.ndarray, contacts: np.ndarray, fps: fl
         shift = np.clip(shift + step, -cfg.max_shift_m, cfg.max_shift_m)
         out = qpos.copy()
         out[:, :2] += shift
-        out = _hold_feet(robot, out, target_feet, feet, legs, cfg.leg_iterations)
+        out = hold_feet(robot, out, target_feet, feet, legs, cfg.leg_iterations)
     foot_error = np.linalg.norm(best_feet - target_feet[0], axis=-1).max()
     moved = np.linalg.norm(best[:, :2] - qpos[:, :2], axis=1).max()
     return best, BalanceFilterReport(before or 0.0, best_outside, float(moved),
                                      float(foot_error))
 
 
-def _kinematics(robot: Robot, qpos: np.ndarray
+def feet_and_com(robot: Robot, qpos: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Foot body positions (T, 2, 3) and rotations (T, 2, 3, 3), from the model the leg
     solve moves (the same frames it holds), and the whole-body CoM height (T,)."""
@@ -215,7 +215,7 @@ def _solve_shift(goal: np.ndarray, supported: np.ndarray, outside: np.ndarray,
     return step
 
 
-def _hold_feet(robot: Robot, qpos: np.ndarray, target: tuple[np.ndarray, np.ndarray],
+def hold_feet(robot: Robot, qpos: np.ndarray, target: tuple[np.ndarray, np.ndarray],
                feet: list[int], legs: np.ndarray, iterations: int) -> np.ndarray:
     """Re-solve the leg joints so that each foot body keeps its pose ``target``
     ((T, 2, 3) positions, (T, 2, 3, 3) rotations); damped Gauss-Newton per frame."""

@@ -29,7 +29,7 @@ import numpy as np
 from scipy.sparse import csc_matrix, csr_matrix, diags, vstack
 from scipy.sparse.linalg import spsolve
 
-from ams.retarget.balance_filter import LEG_JOINT_WORDS, _hold_feet, _kinematics
+from ams.retarget.balance_filter import LEG_JOINT_WORDS, feet_and_com, hold_feet
 from ams.robot.dynamics import GRAVITY, ground_wrench
 from ams.robot.floor import FLOOR_TOLERANCE_M, floor_problems, geom_low_points
 from ams.robot.kinematics import Kinematics, forward_kinematics
@@ -85,7 +85,7 @@ def flight_filter(robot: Robot, qpos: np.ndarray, contacts: np.ndarray, fps: flo
     feet = [robot.model.body(b).id for b in robot.foot_bodies]
     legs = np.array([i for i, name in enumerate(robot.joint_names)
                      if any(word in name for word in LEG_JOINT_WORDS)])
-    foot_pos, foot_mat, _ = _kinematics(robot, qpos)
+    foot_pos, foot_mat, _ = feet_and_com(robot, qpos)
     stance = ~flight
     free_fall = np.array([0.0, 0.0, -GRAVITY])
     shift = np.zeros((len(qpos), 3))
@@ -107,7 +107,7 @@ def flight_filter(robot: Robot, qpos: np.ndarray, contacts: np.ndarray, fps: flo
             shift[:, axis] += spsolve((system.T @ system).tocsc(), system.T @ rhs)
         out = qpos.copy()
         out[:, :3] += shift
-        out[stance] = _hold_feet(robot, out[stance], (foot_pos[stance], foot_mat[stance]),
+        out[stance] = hold_feet(robot, out[stance], (foot_pos[stance], foot_mat[stance]),
                                  feet, legs, cfg.leg_iterations)
         raise_by = _floor_violation(robot, out, contacts) - raise_before
         off = np.abs(raise_by) > cfg.pin_tolerance_m
@@ -116,7 +116,7 @@ def flight_filter(robot: Robot, qpos: np.ndarray, contacts: np.ndarray, fps: flo
     after = int(unsupported_frames(robot, out, contacts, fps).sum())
     if after >= before or floor_problems(robot, kin.body_pos, kin.body_quat, contacts):
         return qpos, FlightFilterReport(int(flight.sum()), before, before, 0.0, 0.0)
-    held, _, _ = _kinematics(robot, out)
+    held, _, _ = feet_and_com(robot, out)
     foot_error = float(np.linalg.norm(held - foot_pos, axis=-1)[stance].max(initial=0.0))
     return out, FlightFilterReport(int(flight.sum()), before, after,
                                    float(np.abs(shift).max()), foot_error)
