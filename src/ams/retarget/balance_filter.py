@@ -118,7 +118,7 @@ def balance_filter(robot: Robot, qpos: np.ndarray, contacts: np.ndarray, fps: fl
 
 
 def feet_and_com(robot: Robot, qpos: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Foot body positions (T, 2, 3) and rotations (T, 2, 3, 3), from the model the leg
     solve moves (the same frames it holds), and the whole-body CoM height (T,)."""
     model, data = robot.model, mujoco.MjData(robot.model)
@@ -216,7 +216,7 @@ def _solve_shift(goal: np.ndarray, supported: np.ndarray, outside: np.ndarray,
 
 
 def hold_feet(robot: Robot, qpos: np.ndarray, target: tuple[np.ndarray, np.ndarray],
-               feet: list[int], legs: np.ndarray, iterations: int) -> np.ndarray:
+              feet: list[int], legs: np.ndarray, iterations: int) -> np.ndarray:
     """Re-solve the leg joints so that each foot body keeps its pose ``target``
     ((T, 2, 3) positions, (T, 2, 3, 3) rotations); damped Gauss-Newton per frame."""
     model, data = robot.model, mujoco.MjData(robot.model)

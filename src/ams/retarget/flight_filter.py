@@ -108,7 +108,7 @@ def flight_filter(robot: Robot, qpos: np.ndarray, contacts: np.ndarray, fps: flo
         out = qpos.copy()
         out[:, :3] += shift
         out[stance] = hold_feet(robot, out[stance], (foot_pos[stance], foot_mat[stance]),
-                                 feet, legs, cfg.leg_iterations)
+                                feet, legs, cfg.leg_iterations)
         raise_by = _floor_violation(robot, out, contacts) - raise_before
         off = np.abs(raise_by) > cfg.pin_tolerance_m
         pin[off] = shift[off, 2] + raise_by[off]
