@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from ams.retarget.balance_filter import feet_and_com
-from ams.retarget.flight_filter import flight_filter, unsupported_frames
-from ams.robot.dynamics import GRAVITY
+from ams.retarget.flight_filter import flight_filter
+from ams.robot.dynamics import GRAVITY, unsupported_frames
 from ams.robot.floor import floor_problems
 from ams.robot.kinematics import forward_kinematics, qpos_batch
 

@@ -4,7 +4,7 @@ its centre of mass fall freely wherever no foot is labelled down.
 A retargeted jump is not a free fall. The human's keypoints are scaled to the G1 in space
 but not in time, so a flight's CoM accelerates at the scale times g (≈ 0.75 g), and the
 6 Hz low-pass smears the push-off and the landing impact into the frames where both feet
-are already up: CMU 01_01 (five forward jumps) as retargeted asks the floor for force on
+are already up: CMU 01_01 (eight jumps) as retargeted asks the floor for force on
 189 frames with no foot down, up to 0.48 s at a stretch (`ams motion check --dynamic`).
 No policy can follow that as written: in the air nothing pushes.
 
@@ -24,13 +24,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 from scipy.sparse import csc_matrix, csr_matrix, diags, vstack
 from scipy.sparse.linalg import spsolve
 
 from ams.retarget.balance_filter import LEG_JOINT_WORDS, feet_and_com, hold_feet
-from ams.robot.dynamics import GRAVITY, ground_wrench
+from ams.robot.dynamics import GRAVITY, unsupported_frames
 from ams.robot.floor import FLOOR_TOLERANCE_M, floor_problems, geom_low_points
 from ams.robot.kinematics import Kinematics, forward_kinematics
 from ams.robot.model import Robot
@@ -66,12 +65,6 @@ class FlightFilterReport:
                 for k, v in self.__dict__.items()}
 
 
-def unsupported_frames(robot: Robot, qpos: np.ndarray, contacts: np.ndarray,
-                       fps: float) -> np.ndarray:
-    """(T,) bool: frames whose inverse dynamics needs ground force with no foot down."""
-    return ~ground_wrench(robot, qpos, fps).airborne & ~np.asarray(contacts, bool).any(1)
-
-
 def flight_filter(robot: Robot, qpos: np.ndarray, contacts: np.ndarray, fps: float,
                   cfg: FlightFilterConfig | None = None
                   ) -> tuple[np.ndarray, FlightFilterReport]:
@@ -90,17 +83,18 @@ def flight_filter(robot: Robot, qpos: np.ndarray, contacts: np.ndarray, fps: flo
     free_fall = np.array([0.0, 0.0, -GRAVITY])
     shift = np.zeros((len(qpos), 3))
     pin = np.full(len(qpos), np.nan)  # pinned height shift per frame (NaN: free)
-    raise_before = _floor_violation(robot, qpos, contacts)  # the input's own few mm
+    kin = _forward(robot, qpos)  # of ``out``, the motion of the current pass
+    raise_before = _floor_violation(robot, kin, contacts)  # the input's own few mm
     out = qpos
     for _ in range(cfg.passes):
         pinned = np.flatnonzero(~np.isnan(pin))
-        com = _com(robot, out)
-        acc = (com[2:] - 2 * com[1:-1] + com[:-2]) * fps**2
+        acc = (kin.com[2:] - 2 * kin.com[1:-1] + kin.com[:-2]) * fps**2
+        # Pins hold only the height: the floor-plane axes share one system without them.
+        planar, height = _system(flight, pinned[:0], fps, cfg), _system(flight, pinned, fps, cfg)
         for axis in range(3):
-            # Rows of flight frames ask δ̈ for what the CoM lacks of free fall; pins hold
-            # only the height.
+            # Rows of flight frames ask δ̈ for what the CoM lacks of free fall.
             rows = pinned if axis == 2 else pinned[:0]
-            system, weight = _system(flight, rows, fps, cfg)
+            system, weight = height if axis == 2 else planar
             want = np.where(flight[1:-1], free_fall[axis] - acc[:, axis], 0.0)
             rhs = np.concatenate([weight * want, -cfg.w_shift * shift[:, axis],
                                   cfg.w_pin * (pin[rows] - shift[rows, axis])])
@@ -109,10 +103,10 @@ def flight_filter(robot: Robot, qpos: np.ndarray, contacts: np.ndarray, fps: flo
         out[:, :3] += shift
         out[stance] = hold_feet(robot, out[stance], (foot_pos[stance], foot_mat[stance]),
                                 feet, legs, cfg.leg_iterations)
-        raise_by = _floor_violation(robot, out, contacts) - raise_before
+        kin = _forward(robot, out)
+        raise_by = _floor_violation(robot, kin, contacts) - raise_before
         off = np.abs(raise_by) > cfg.pin_tolerance_m
         pin[off] = shift[off, 2] + raise_by[off]
-    kin = _forward(robot, out)
     after = int(unsupported_frames(robot, out, contacts, fps).sum())
     if after >= before or floor_problems(robot, kin.body_pos, kin.body_quat, contacts):
         return qpos, FlightFilterReport(int(flight.sum()), before, before, 0.0, 0.0)
@@ -126,10 +120,9 @@ def _forward(robot: Robot, qpos: np.ndarray) -> Kinematics:
     return forward_kinematics(robot, qpos[:, :3], qpos[:, 3:7], qpos[:, robot.qpos_adr])
 
 
-def _floor_violation(robot: Robot, qpos: np.ndarray, contacts: np.ndarray) -> np.ndarray:
+def _floor_violation(robot: Robot, kin: Kinematics, contacts: np.ndarray) -> np.ndarray:
     """(T,) how far each frame's body must rise (negative: sink) for the floor rule: the
     labelled feet on z = 0 (the legs could not reach it), no geom below it."""
-    kin = _forward(robot, qpos)
     low, foot = geom_low_points(robot, kin.body_pos, kin.body_quat)
     soles = np.stack([low[:, foot == k].min(axis=1) for k in range(2)], axis=1)
     labelled = np.where(contacts, soles, np.nan)
@@ -153,14 +146,3 @@ def _system(flight: np.ndarray, pinned: np.ndarray, fps: float, cfg: FlightFilte
     return vstack([diags(weight) @ second, cfg.w_shift * diags(np.ones(frames)),
                    pins]).tocsc(), weight
 
-
-def _com(robot: Robot, qpos: np.ndarray) -> np.ndarray:
-    """(T, 3) whole-body centre of mass."""
-    model, data = robot.model, mujoco.MjData(robot.model)
-    com = np.empty((len(qpos), 3))
-    for t, q in enumerate(qpos):
-        data.qpos[:] = q
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_comPos(model, data)
-        com[t] = data.subtree_com[0]
-    return com

@@ -159,8 +159,19 @@ def dynamic_report(robot: Robot, root_pos: np.ndarray, root_quat: np.ndarray,
                                  contacts)
     excursion = np.where(wrench.airborne, np.nan, excursion)
     # A frame that needs ground force with no foot labelled down is as bad as it gets.
-    excursion = np.where(~wrench.airborne & ~contacts.any(1), np.inf, excursion)
+    excursion = np.where(_unsupported(wrench, contacts), np.inf, excursion)
     return DynamicReport(excursion, wrench.airborne, wrench.friction_ratio, fps)
+
+
+def unsupported_frames(robot: Robot, qpos: np.ndarray, contacts: np.ndarray,
+                       fps: float) -> np.ndarray:
+    """(T,) bool: frames of ``qpos`` (T, nq) whose inverse dynamics needs ground force
+    with no foot labelled down (``DynamicReport.unsupported`` without the CoP pass)."""
+    return _unsupported(ground_wrench(robot, qpos, fps), contacts)
+
+
+def _unsupported(wrench: GroundWrench, contacts: np.ndarray) -> np.ndarray:
+    return ~wrench.airborne & ~np.asarray(contacts, dtype=bool).any(axis=1)
 
 
 def foot_poses(robot: Robot, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
