@@ -125,6 +125,27 @@ def test_jumps_are_free_falls_with_the_flight_filter(cmu_result: Result, g1_23: 
         assert check_clip(clip) == []
 
 
+def test_froude_time_makes_the_jumps_fall_closer_to_g(cmu_result: Result, g1_23: Robot,
+                                                     cmu_points: np.ndarray) -> None:
+    """Scaled in space by s (the G1's legs over the human's), a motion keeps gravity only if
+    its time is scaled by √s too: the clip gets shorter by that factor, and its jumps need
+    less ground force where no foot is down than the motion scaled in space alone."""
+    def unsupported_frames(result: Result) -> int:
+        return sum(int(dynamic_report(g1_23, c.root_pos, c.root_quat, c.joint_pos,
+                                      c.contacts, c.fps).unsupported.sum())
+                   for c in result.clips)
+
+    timed = retarget_points("cmu_01_01", "01_01.bvh", cmu_points[WINDOW], CMU_FPS, g1_23,
+                            froude=True)
+    assert 0.8 < timed.time_scale < 0.95  # √(G1 leg / human leg)
+    assert timed.summary()["time_scale"] == round(timed.time_scale, 4)
+    assert "time_scale" not in cmu_result.summary()
+    ratio = timed.report.frames / cmu_result.report.frames
+    assert ratio == pytest.approx(timed.time_scale, abs=0.01)
+    assert unsupported_frames(timed) < 0.7 * unsupported_frames(cmu_result)
+    assert all(check_clip(c) == [] for c in timed.clips)
+
+
 def test_hands_and_feet_track_the_scaled_human(cmu_result: Result) -> None:
     errors = cmu_result.measures.ee_error[cmu_result.report.kept_mask]
     assert errors.mean() < 0.02

@@ -53,6 +53,11 @@ def retarget(
              "of mass falls freely wherever no foot is labelled down (higher jumps from "
              "deeper crouches; off by default, its paired hour tracked no more clips).")]
     = False,
+    froude: Annotated[bool, typer.Option(
+        "--froude-time/--no-froude-time",
+        help="Scale time by the square root of the body scale, as lengths are scaled, so "
+             "that a jump falls at g (clips ≈ 13 % shorter for the G1; off by default).")]
+    = False,
 ) -> None:
     """Retarget human MoCap onto the G1: IK, feet on the floor, feasibility filter.
 
@@ -86,7 +91,7 @@ def retarget(
         require_body_model(body_model)
     paths = list_sources(sources, fmt)
     jobs = [Job(p.resolve(), fmt, robot, fps, out.resolve(), skeleton, scale, source_fps,
-                body_model, up, balance, ballistic) for p in paths]
+                body_model, up, balance, ballistic, froude) for p in paths]
     with tqdm(total=len(jobs), desc="retarget", unit="clip", file=sys.stderr,
               disable=not sys.stderr.isatty()) as bar:
         def done(row: dict, messages: list[str]) -> None:

@@ -16,7 +16,7 @@ from ams.retarget.flight_filter import FlightFilterReport, flight_filter
 from ams.retarget.ik import FrameIK, solve_clip
 from ams.retarget.skeletons import SkeletonMap
 from ams.retarget.sources import HumanMotion
-from ams.retarget.targets import K, Targets, build_targets
+from ams.retarget.targets import K, Targets, body_scale, build_targets
 from ams.robot import Robot
 
 
@@ -33,6 +33,7 @@ class Result:
     measures: Measures
     balance: list[BalanceFilterReport] = field(default_factory=list)  # one per clip
     flights: list[FlightFilterReport] = field(default_factory=list)  # one per clip
+    time_scale: float = 1.0  # robot seconds per human second (Froude retiming: √scale)
 
     def summary(self) -> dict:
         """Per-clip numbers, over kept frames (JSON-ready)."""
@@ -52,6 +53,8 @@ class Result:
         if self.balance:
             out["balance_filter"] = {c.name: r.to_json()
                                      for c, r in zip(self.clips, self.balance, strict=True)}
+        if self.time_scale != 1.0:
+            out["time_scale"] = round(self.time_scale, 4)
         if self.flights:
             out["flight_filter"] = {c.name: r.to_json()
                                     for c, r in zip(self.clips, self.flights, strict=True)}
@@ -124,14 +127,20 @@ def retarget_points(name: str, origin: str, points: np.ndarray, src_fps: float,
                     robot: Robot, fps: float = 50.0, rules: Rules | None = None,
                     ik: FrameIK | None = None,
                     smoothing_hz: float | None = SMOOTHING_HZ,
-                    balance: bool = True, ballistic: bool = False) -> Result:
+                    balance: bool = True, ballistic: bool = False,
+                    froude: bool = False) -> Result:
     """Retarget keypoints (T, K, 3) at ``src_fps`` onto ``robot`` at ``fps``, then filter
-    (``smoothing_hz=None``: no low-pass, the raw IK motion); ``ballistic``: each kept
+    (``smoothing_hz=None``: no low-pass, the raw IK motion); ``froude``: time scaled by
+    the square root of the body scale, as lengths are, so that gravity stays g (a human
+    jump scaled in space only falls at ≈ 0.75 g; off by default: clips become ≈ 13 %
+    shorter and faster); ``ballistic``: each kept
     clip's flights made free falls (`ams.retarget.flight_filter`; off by default: the
     jumps it makes are higher, and its paired hour tracked no more clips), then
     ``balance``: its supported frames through the dynamics filter
     (`ams.retarget.balance_filter`), which leaves flights unaccelerated."""
     ik = ik or FrameIK(robot)
+    time_scale = float(np.sqrt(body_scale(points, ik.skeleton))) if froude else 1.0
+    src_fps = src_fps / time_scale
     # Filtered before resampling, so that noise above the new Nyquist rate cannot alias.
     points = lowpass(points, src_fps, smoothing_hz)
     points = resample_points(points, src_fps, fps) if abs(src_fps - fps) > 1e-6 else points
@@ -158,7 +167,8 @@ def retarget_points(name: str, origin: str, points: np.ndarray, src_fps: float,
             root_pos=piece[:, :3], root_quat=piece[:, 3:7],
             joint_pos=piece[:, robot.qpos_adr], source="mocap",
             contacts=targets.contacts[a:b]))
-    return Result(name, origin, clips, report, targets, qpos, measures, balanced, flights)
+    return Result(name, origin, clips, report, targets, qpos, measures, balanced, flights,
+                  time_scale)
 
 
 def segment_name(name: str, index: int, count: int) -> str:
@@ -169,7 +179,8 @@ def segment_name(name: str, index: int, count: int) -> str:
 def retarget_motion(human: HumanMotion, robot: Robot, fps: float = 50.0,
                     skeleton: SkeletonMap | None = None, rules: Rules | None = None,
                     ik: FrameIK | None = None, balance: bool = True,
-                    ballistic: bool = False) -> Result:
+                    ballistic: bool = False, froude: bool = False) -> Result:
     """Retarget one human clip (any source) onto ``robot``."""
     return retarget_points(human.name, human.origin, human.keypoints(skeleton), human.fps,
-                           robot, fps, rules, ik, balance=balance, ballistic=ballistic)
+                           robot, fps, rules, ik, balance=balance, ballistic=ballistic,
+                           froude=froude)

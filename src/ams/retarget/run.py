@@ -43,6 +43,7 @@ class Job:
     up: str | None = None
     balance: bool = True  # the dynamics filter on each kept clip
     ballistic: bool = False  # free-fall flights on each kept clip (opt-in)
+    froude: bool = False  # time scaled by √(body scale) (opt-in)
 
 
 def read_source(job: Job) -> HumanMotion:
@@ -67,7 +68,8 @@ def run_job(job: Job) -> tuple[dict, list[Clip], list[str]]:
             skeleton: SkeletonMap | None = (load_map(job.skeleton)
                                             if job.skeleton and job.fmt != "bvh" else None)
             result = retarget_motion(human, load_robot(job.robot), job.fps, skeleton,
-                                     balance=job.balance, ballistic=job.ballistic)
+                                     balance=job.balance, ballistic=job.ballistic,
+                                     froude=job.froude)
         except AmsError as exc:
             return ({"name": job.path.stem, "source": str(job.path), "frames_in": 0,
                      "frames_kept": 0, "status": "error", "reason": f"error: {exc}",

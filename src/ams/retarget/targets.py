@@ -142,15 +142,22 @@ def segment_lengths(human: np.ndarray) -> np.ndarray:
     return np.median(np.linalg.norm(human[:, 1:] - human[:, parents], axis=-1), axis=0)
 
 
-def scale_to_robot(human: np.ndarray, robot: RobotSkeleton,
-                   lengths: np.ndarray | None = None) -> np.ndarray:
-    """Rebuild each segment with the G1's length and the human's direction (per-limb)."""
+def body_scale(human: np.ndarray, robot: RobotSkeleton,
+               lengths: np.ndarray | None = None) -> float:
+    """The G1's leg length over the human's: how much the root's path is scaled."""
     lengths = segment_lengths(human) if lengths is None else lengths
     leg = sum(np.linalg.norm(robot.points[K[a]] - robot.points[K[b]])
               for a, b in (("left_hip", "left_knee"), ("left_knee", "left_ankle")))
     human_leg = lengths[K["left_knee"] - 1] + lengths[K["left_ankle"] - 1]
+    return float(leg / max(human_leg, 1e-6))
+
+
+def scale_to_robot(human: np.ndarray, robot: RobotSkeleton,
+                   lengths: np.ndarray | None = None) -> np.ndarray:
+    """Rebuild each segment with the G1's length and the human's direction (per-limb)."""
+    lengths = segment_lengths(human) if lengths is None else lengths
     out = np.empty_like(human)
-    out[:, 0] = human[:, 0] * (leg / max(human_leg, 1e-6))
+    out[:, 0] = human[:, 0] * body_scale(human, robot, lengths)
     # The hips are rigid in the pelvis: place them with the G1's offsets, not per segment.
     pelvis_frame = body_frames(human)[0]
     for f, side in enumerate(FEET):
