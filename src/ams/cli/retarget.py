@@ -56,7 +56,8 @@ def retarget(
     froude: Annotated[bool, typer.Option(
         "--froude-time/--no-froude-time",
         help="Scale time by the square root of the body scale, as lengths are scaled, so "
-             "that a jump falls at g (clips ≈ 13 % shorter for the G1; off by default).")]
+             "that a jump falls at g (clips ≈ 13 % shorter for the G1; off by default; with "
+             "--ballistic-flights its two paired hours tracked one clip more each).")]
     = False,
 ) -> None:
     """Retarget human MoCap onto the G1: IK, feet on the floor, feasibility filter.

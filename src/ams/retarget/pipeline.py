@@ -140,7 +140,8 @@ def retarget_points(name: str, origin: str, points: np.ndarray, src_fps: float,
     (`ams.retarget.balance_filter`), which leaves flights unaccelerated."""
     ik = ik or FrameIK(robot)
     time_scale = float(np.sqrt(body_scale(points, ik.skeleton))) if froude else 1.0
-    src_fps = src_fps / time_scale
+    if np.isfinite(time_scale):  # non-finite keypoints: build_targets names the problem
+        src_fps = src_fps / time_scale
     # Filtered before resampling, so that noise above the new Nyquist rate cannot alias.
     points = lowpass(points, src_fps, smoothing_hz)
     points = resample_points(points, src_fps, fps) if abs(src_fps - fps) > 1e-6 else points
