@@ -12,6 +12,7 @@ import pytest
 
 from ams.assets import ASSIMP_TESTMODELS, cmu_bvh, fetch_deb, joint_demos
 from ams.errors import AmsError, ClipError
+from ams.motion.clip import Clip
 from ams.motion.library import Library
 from ams.motion.validate import check_clip
 from ams.retarget.bvh import parse_bvh
@@ -22,7 +23,7 @@ from ams.retarget.sources import read_bvh, read_joints
 from ams.retarget.stream import MEDIAPIPE_33, MEDIAPIPE_TO_Z_UP, StreamRetargeter
 from ams.retarget.targets import build_targets
 from ams.robot import Robot
-from ams.robot.dynamics import dynamic_report
+from ams.robot.dynamics import DynamicReport, dynamic_report
 
 from .conftest import run_ams
 
@@ -103,15 +104,20 @@ def test_joint_limits_and_speeds_held(cmu_result: Result, g1_23: Robot) -> None:
         assert np.all(np.abs(clip.joint_vel) <= g1_23.velocity_limit + 1e-3)
 
 
+def _dynamics(robot: Robot, clip: Clip) -> DynamicReport:
+    """What `ams motion check --dynamic` reads of a clip, under its own contact labels."""
+    return dynamic_report(robot, clip.root_pos, clip.root_quat, clip.joint_pos,
+                          clip.contacts, clip.fps)
+
+
 def test_jumps_are_free_falls_with_the_flight_filter(cmu_result: Result, g1_23: Robot,
                                                       cmu_points: np.ndarray) -> None:
     """01_01's forward jumps, scaled to the G1 in space but not in time, fall at ~0.75 g
     with the push-off smeared into the air: by default (no flight filter) frames need
     ground force with no foot down (`ams motion check --dynamic`'s column); with
     ``ballistic=True`` none does, and the pieces still pass every clip check."""
-    def unsupported_s(clip) -> float:
-        return dynamic_report(g1_23, clip.root_pos, clip.root_quat, clip.joint_pos,
-                              clip.contacts, clip.fps).longest_unsupported_s
+    def unsupported_s(clip: Clip) -> float:
+        return _dynamics(g1_23, clip).longest_unsupported_s
 
     assert "flight_filter" not in cmu_result.summary()
     assert max(unsupported_s(c) for c in cmu_result.clips) >= 0.3  # a 0.4 s jump or more
@@ -130,10 +136,8 @@ def test_froude_time_makes_the_jumps_fall_closer_to_g(cmu_result: Result, g1_23:
     """Scaled in space by s (the G1's legs over the human's), a motion keeps gravity only if
     its time is scaled by √s too: the clip gets shorter by that factor, and its jumps need
     less ground force where no foot is down than the motion scaled in space alone."""
-    def unsupported_frames(result: Result) -> int:
-        return sum(int(dynamic_report(g1_23, c.root_pos, c.root_quat, c.joint_pos,
-                                      c.contacts, c.fps).unsupported.sum())
-                   for c in result.clips)
+    def unsupported_count(result: Result) -> int:
+        return sum(int(_dynamics(g1_23, c).unsupported.sum()) for c in result.clips)
 
     timed = retarget_points("cmu_01_01", "01_01.bvh", cmu_points[WINDOW], CMU_FPS, g1_23,
                             froude=True)
@@ -142,7 +146,7 @@ def test_froude_time_makes_the_jumps_fall_closer_to_g(cmu_result: Result, g1_23:
     assert "time_scale" not in cmu_result.summary()
     ratio = timed.report.frames / cmu_result.report.frames
     assert ratio == pytest.approx(timed.time_scale, abs=0.01)
-    assert unsupported_frames(timed) < 0.7 * unsupported_frames(cmu_result)
+    assert unsupported_count(timed) < 0.7 * unsupported_count(cmu_result)
     assert all(check_clip(c) == [] for c in timed.clips)
 
 
