@@ -18,6 +18,7 @@ from ams.cli.common import (
     positive,
 )
 from ams.errors import AmsError
+from ams.retarget import BALLISTIC_FLIGHTS, FROUDE_TIME
 from ams.robot.g1 import DEFAULT_ROBOT
 
 
@@ -52,13 +53,13 @@ def retarget(
         help="Shift each kept clip's body (feet held where one is down) so that its centre "
              "of mass falls freely wherever no foot is labelled down (higher jumps from "
              "deeper crouches; off by default, its paired hour tracked no more clips).")]
-    = False,
+    = BALLISTIC_FLIGHTS,
     froude: Annotated[bool, typer.Option(
         "--froude-time/--no-froude-time",
         help="Scale time by the square root of the body scale, as lengths are scaled, so "
-             "that a jump falls at g (clips ≈ 13 % shorter for the G1; off by default; with "
-             "--ballistic-flights its two paired hours tracked one clip more each).")]
-    = False,
+             "that a jump falls at g (clips ≈ 13 % shorter for the G1; off by default: with "
+             "--ballistic-flights 24 of 27 clips in three paired hours against 22, but "
+             "2 of 9 in the demo's 20 minutes against 4 of 10).")] = FROUDE_TIME,
 ) -> None:
     """Retarget human MoCap onto the G1: IK, feet on the floor, feasibility filter.
 

@@ -20,6 +20,7 @@ from ams.atomic import write_text_atomic
 from ams.errors import AmsError
 from ams.motion.clip import Clip
 from ams.motion.library import Library
+from ams.retarget import BALLISTIC_FLIGHTS, FROUDE_TIME
 from ams.retarget.skeletons import SkeletonMap, load_map
 from ams.retarget.sources import HumanMotion, read_amass, read_bvh, read_joints
 
@@ -42,8 +43,8 @@ class Job:
     body_model: Path | None = None
     up: str | None = None
     balance: bool = True  # the dynamics filter on each kept clip
-    ballistic: bool = False  # free-fall flights on each kept clip (opt-in)
-    froude: bool = False  # time scaled by √(body scale) (opt-in)
+    ballistic: bool = BALLISTIC_FLIGHTS  # free-fall flights on each kept clip (opt-in)
+    froude: bool = FROUDE_TIME  # time scaled by √(body scale) (opt-in)
 
 
 def read_source(job: Job) -> HumanMotion:
