@@ -52,12 +52,12 @@ def retarget(
         "--ballistic-flights/--no-ballistic-flights",
         help="Shift each kept clip's body (feet held where one is down) so that its centre "
              "of mass falls freely wherever no foot is labelled down (higher jumps from "
-             "deeper crouches; off by default, its paired hour tracked no more clips).")]
+             "deeper crouches; alone, its paired hour tracked no more clips).")]
     = BALLISTIC_FLIGHTS,
     froude: Annotated[bool, typer.Option(
         "--froude-time/--no-froude-time",
         help="Scale time by the square root of the body scale, as lengths are scaled, so "
-             "that a jump falls at g (clips ≈ 13 % shorter for the G1; off by default: with "
+             "that a jump falls at g (clips ≈ 13 % shorter for the G1; with "
              "--ballistic-flights 24 of 27 clips in three paired hours against 22, but "
              "2 of 9 in the demo's 20 minutes against 4 of 10).")] = FROUDE_TIME,
 ) -> None:

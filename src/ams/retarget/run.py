@@ -43,8 +43,8 @@ class Job:
     body_model: Path | None = None
     up: str | None = None
     balance: bool = True  # the dynamics filter on each kept clip
-    ballistic: bool = BALLISTIC_FLIGHTS  # free-fall flights on each kept clip (opt-in)
-    froude: bool = FROUDE_TIME  # time scaled by √(body scale) (opt-in)
+    ballistic: bool = BALLISTIC_FLIGHTS  # free-fall flights on each kept clip
+    froude: bool = FROUDE_TIME  # time scaled by √(body scale)
 
 
 def read_source(job: Job) -> HumanMotion:
