@@ -18,7 +18,7 @@ from ams.cli.common import (
     positive,
 )
 from ams.errors import AmsError
-from ams.retarget import BALLISTIC_FLIGHTS, FROUDE_TIME
+from ams.retarget import BALANCE_FILTER, BALLISTIC_FLIGHTS, FROUDE_TIME
 from ams.robot.g1 import DEFAULT_ROBOT
 
 
@@ -47,7 +47,7 @@ def retarget(
     balance: Annotated[bool, typer.Option(
         "--balance-filter/--no-balance-filter",
         help="Shift each kept clip's pelvis (feet held) so that the centre of pressure its "
-             "inverse dynamics needs lies inside the soles on the floor.")] = True,
+             "inverse dynamics needs lies inside the soles on the floor.")] = BALANCE_FILTER,
     ballistic: Annotated[bool, typer.Option(
         "--ballistic-flights/--no-ballistic-flights",
         help="Shift each kept clip's body (feet held where one is down) so that its centre "

@@ -20,7 +20,7 @@ from ams.atomic import write_text_atomic
 from ams.errors import AmsError
 from ams.motion.clip import Clip
 from ams.motion.library import Library
-from ams.retarget import BALLISTIC_FLIGHTS, FROUDE_TIME
+from ams.retarget import BALANCE_FILTER, BALLISTIC_FLIGHTS, FROUDE_TIME
 from ams.retarget.skeletons import SkeletonMap, load_map
 from ams.retarget.sources import HumanMotion, read_amass, read_bvh, read_joints
 
@@ -42,7 +42,7 @@ class Job:
     source_fps: float | None = None
     body_model: Path | None = None
     up: str | None = None
-    balance: bool = True  # the dynamics filter on each kept clip
+    balance: bool = BALANCE_FILTER  # the dynamics filter on each kept clip
     ballistic: bool = BALLISTIC_FLIGHTS  # free-fall flights on each kept clip
     froude: bool = FROUDE_TIME  # time scaled by √(body scale)
 
