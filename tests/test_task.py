@@ -215,6 +215,41 @@ def test_a_joint_driven_past_its_stop_ends_the_episode_where_the_guard_would(
         assert max((low - before).max(), (before - high).max()) <= margin
 
 
+@pytest.mark.parametrize("clearance", [None, 0.03])
+def test_a_foot_left_on_the_floor_under_a_lifted_reference_ends_the_episode(
+        g1_23, stand, clearance):
+    """The toe rest: the reference lifts the left foot 10 cm while the robot keeps it on
+    the floor. With ``swing_foot_contact`` set the episode ends on that contact at once;
+    without it it runs on (10 cm is inside the foot-height rule)."""
+    lifted = copy.deepcopy(stand)
+    foot = g1_23.body_names.index(g1_23.foot_bodies[0])
+    lifted.body_pos_w[:, foot, 2] += 0.1
+    lifted.contacts[:, 0] = False
+    cfg = _preset()
+    cfg.terminations = dataclasses.replace(cfg.terminations, swing_foot_contact=clearance)
+    env = TrackingEnv(cfg, g1_23, [lifted], num_envs=1, runtime=ONE_THREAD)
+    left, right = env.bank.foot_clearance[0].tolist()
+    assert 0.09 < left < 0.11 and abs(right) < 0.01
+    zeros = torch.zeros(1, dtype=torch.long)
+    env.reset_to(torch.arange(1), zeros, zeros)
+    fired = set()
+    for _ in range(10):  # the first step after a reset has no contact forces yet
+        _, _, dones, info = env.step(torch.zeros(1, 23))
+        if dones[0]:
+            fired = {name for name, hit in info.terminations.items() if hit[0]}
+            break
+    assert fired == ({"swing_foot_contact"} if clearance is not None else set())
+    if clearance is not None:  # the record names the rule (training logs each rule's share)
+        assert env.episode_records[-1].ended_by == ("swing_foot_contact",)
+
+
+def test_a_negative_swing_foot_clearance_is_refused() -> None:
+    from ams.task.config import TerminationConfig
+
+    with pytest.raises(AmsError, match="swing_foot_contact"):
+        TerminationConfig(swing_foot_contact=-0.01)
+
+
 def test_stiff_joint_limits_hold_a_pushed_joint_at_its_stop_in_training(g1_23, stand):
     """``stiff_joint_limits``: the training scene's stops as stiff as MuJoCo keeps stable,
     nearer a robot's. Measured: the pushed ankle settles 0.11-0.12 rad past its stop on the

@@ -46,6 +46,7 @@ from ams.motion.library import Library
 from ams.robot import load_robot
 from ams.task.env import TrackingEnv
 from ams.task.mirror import augment
+from ams.task.terminations import RULES
 
 if TYPE_CHECKING:  # the evaluator is handed in by the caller (cli, demo)
     from ams.evaluate.curve import FrameZeroResult
@@ -385,8 +386,8 @@ class Trainer:
             logs["Episode/success"] = sum(not r.failed for r in finished) / len(finished)
             logs["Episode/mean_error_m"] = sum(r.mean_error for r in finished) / len(finished)
             logs["Episode/max_error_m"] = max(r.max_error for r in finished)
-            if self.cfg.task.terminations.joint_overrun is not None:
-                logs["Episode/joint_overrun"] = sum(r.joint_overrun for r in finished) / \
+            for rule in RULES:  # the share of finished episodes each rule ended
+                logs[f"Episode/{rule}"] = sum(rule in r.ended_by for r in finished) / \
                     len(finished)
             logs["Episode/length_s"] = sum(r.frames for r in finished) / len(finished) * \
                 self.env.step_dt

@@ -52,13 +52,25 @@ def geom_low_points(robot: Robot, body_pos_w: np.ndarray, body_quat_w: np.ndarra
     return low, foot
 
 
+def foot_clearance(robot: Robot, body_pos_w: np.ndarray, body_quat_w: np.ndarray
+                   ) -> np.ndarray:
+    """(T, 2) height above the floor of each foot's lowest collision point [left, right]:
+    how far a foot the clip lifts is clear of the floor (a toe still down reads ~0)."""
+    return _per_foot(*geom_low_points(robot, body_pos_w, body_quat_w))
+
+
+def _per_foot(low: np.ndarray, foot: np.ndarray) -> np.ndarray:
+    return np.stack([low[:, foot == k].min(axis=1) for k in (0, 1)], axis=1)
+
+
 def floor_problems(robot: Robot, body_pos_w: np.ndarray, body_quat_w: np.ndarray,
                    contacts: np.ndarray, tolerance: float = FLOOR_TOLERANCE_M) -> list[str]:
     """Feet labelled in contact off the floor, and geoms below it, beyond ``tolerance``."""
     low, foot = geom_low_points(robot, body_pos_w, body_quat_w)
+    clearance = _per_foot(low, foot)
     problems = []
     for k, name in enumerate(("left", "right")):
-        sole = low[:, foot == k].min(axis=1)
+        sole = clearance[:, k]
         labelled = contacts[:, k]
         off = labelled & (np.abs(sole) > tolerance)
         if off.any():

@@ -135,13 +135,20 @@ class TerminationConfig:
     # JOINT_GUARD_MARGIN_RAD past: set that here to end training episodes where it would.
     # None: no such rule (every run before this option).
     joint_overrun: float | None = None
+    # m: end the episode when a foot the reference has lifted (labelled off the floor, its
+    # lowest point this far above it) touches anything. A height rule on the ankle body
+    # misses a toe left on the floor under a lifted ankle; this sees the contact itself.
+    # None: no such rule (every run before this option).
+    swing_foot_contact: float | None = None
 
     def __post_init__(self) -> None:
-        if self.joint_overrun is not None and not self.joint_overrun >= 0:
-            from ams.errors import AmsError
+        from ams.errors import AmsError
 
-            raise AmsError("task.terminations.joint_overrun must be >= 0 rad or null, got "
-                           f"{self.joint_overrun}")
+        for name, unit in (("joint_overrun", "rad"), ("swing_foot_contact", "m")):
+            value = getattr(self, name)
+            if value is not None and not value >= 0:
+                raise AmsError(f"task.terminations.{name} must be >= 0 {unit} or null, got "
+                               f"{value}")
 
     @classmethod
     def off(cls) -> TerminationConfig:

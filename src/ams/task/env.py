@@ -30,6 +30,7 @@ from ams.task.motions import MotionBank
 from ams.task.randomization import NUM_OBSERVED, Randomizer
 from ams.task.rewards import check_terms
 from ams.task.spec import build_spec, tracked_bodies
+from ams.task.terminations import fired_names
 from ams.torch_compile import compiled
 
 
@@ -43,7 +44,12 @@ class EpisodeRecord:
     max_error: float
     frames: int
     end_frame: int = 0  # the clip frame it ended on (where it failed, if it failed)
-    joint_overrun: bool = False  # ended by the joint-overrun rule (a guard's stop)
+    ended_by: tuple[str, ...] = ()  # the termination rules that fired (none: a time-out)
+
+    @property
+    def joint_overrun(self) -> bool:
+        """Ended by the joint-overrun rule (where a guard would have stopped it)."""
+        return "joint_overrun" in self.ended_by
 
 
 @dataclass
@@ -247,11 +253,11 @@ class TrackingEnv:
         self.episode = out.restart.episode
         done_ids = torch.nonzero(out.dones).flatten()
         if len(done_ids):
-            for motion, failed, error_sum, error_max, steps, end, overran in \
+            for motion, failed, error_sum, error_max, steps, end, fired in \
                     out.finished[done_ids].tolist():
                 self.episode_records.append(EpisodeRecord(
                     int(motion), bool(failed), error_sum / max(steps, 1), error_max,
-                    int(steps), int(end), bool(overran)))
+                    int(steps), int(end), fired_names(fired)))
             self._reset_simulation(done_ids.cpu().numpy(), out.restart.qpos,
                                    out.restart.qvel)
         # Nothing reset: the step's context (kept for evaluation) is the state to observe.

@@ -25,7 +25,7 @@ from ams.task.episode import EpisodeState
 from ams.task.rewards import REWARD_TERMS
 from ams.task.rotations import quat_to_matrix, rotate, rotate_inverse, rotation_vector
 from ams.task.spec import StepSpec
-from ams.task.terminations import terminations
+from ams.task.terminations import fired_bits, terminations
 
 ASSIST_GYRATION_M = 0.1  # nominal radius of gyration that turns rotation gains into torque
 
@@ -240,7 +240,7 @@ def evaluate(spec: StepSpec, raw: tuple[torch.Tensor, ...], episode: EpisodeStat
                        error_max=torch.maximum(episode.error_max, ctx.body_deviation))
     finished = torch.stack([motion.float(), terminated.float(), advanced.error_sum,
                             advanced.error_max, episode_step.float(), frame.float(),
-                            rules["joint_overrun"].float()], dim=1)
+                            fired_bits(rules)], dim=1)
     start, at_rest = start_frame(spec, proposal, draws[:, 0], draws[:, 1], adaptive)
     restarted = restart(spec, dones, proposal, start, draws[:, 2:], advanced, at_rest)
     return Evaluation(

@@ -15,6 +15,7 @@ import torch
 from ams.errors import AmsError
 from ams.motion.clip import Clip, standing_clip
 from ams.robot import Robot
+from ams.robot.floor import foot_clearance
 from ams.robot.kinematics import forward_kinematics
 from ams.task.feedforward import feedforward_offsets
 from ams.task.rotations import quat_to_matrix
@@ -34,6 +35,7 @@ class ReferenceFrame:
     contacts: torch.Tensor  # (N, 2) bool
     foot_pos_w: torch.Tensor  # (N, 2, 3) reference sole sites
     foot_rot_w: torch.Tensor  # (N, 2, 3, 3)
+    foot_clearance: torch.Tensor  # (N, 2) lowest point of each reference foot above the floor
 
 
 class MotionBank:
@@ -73,6 +75,9 @@ class MotionBank:
         self.root_ang_vel_w = cat("body_ang_vel_w", [0])[:, 0]
         self.foot_rot_w = quat_to_matrix(cat("body_quat_w", feet))
         self.contacts = torch.from_numpy(np.concatenate([c.contacts for c in clips]))
+        self.foot_clearance = torch.from_numpy(np.concatenate(
+            [foot_clearance(robot, c.body_pos_w, c.body_quat_w) for c in clips]
+        ).astype(np.float32))
         kin = [forward_kinematics(robot, c.root_pos, c.root_quat, c.joint_pos) for c in clips]
         self.com_w = torch.from_numpy(np.concatenate([k.com for k in kin]).astype(np.float32))
         self.foot_pos_w = torch.from_numpy(
@@ -130,7 +135,7 @@ class MotionBank:
         self._packed = torch.cat(columns, dim=1).contiguous()
 
     _FIELDS = ("joint_pos", "joint_vel", "body_pos_w", "body_rot_w", "body_lin_vel_w",
-               "body_ang_vel_w", "com_w", "contacts", "foot_pos_w", "foot_rot_w")
+               "body_ang_vel_w", "com_w", "contacts", "foot_pos_w", "foot_rot_w", "foot_clearance")
 
     def frame(self, motion: torch.Tensor, frame: torch.Tensor) -> ReferenceFrame:
         i = self.flat_index(motion, frame)
