@@ -183,6 +183,29 @@ def test_termination_scale_widens_the_tracking_rules_but_not_the_fall(g1_23, sta
                         scale=torch.tensor(2.0))["fall"]
 
 
+def test_a_synthetic_only_foot_height_rule_leaves_the_mocap_clips_at_the_default(
+        g1_23, stand):
+    """``end_effector_height_synthetic``: 0.2 m off ends a balance clip's episode at 0.12
+    and leaves a MoCap clip's at BeyondMimic's 0.25."""
+    from ams.task.terminations import terminations
+
+    cfg = _preset()
+    cfg.terminations = dataclasses.replace(cfg.terminations,
+                                           end_effector_height_synthetic=0.12)
+    env = TrackingEnv(cfg, g1_23, [stand, _synthetic(stand)], num_envs=2, runtime=ONE_THREAD)
+    ids = torch.arange(2)
+    env.reset_to(ids, ids, torch.zeros_like(ids))  # env 0 on the MoCap clip, 1 synthetic
+    ctx = env.context()
+    assert ctx.is_synthetic.tolist() == [False, True]
+    raised = ctx.body_pos + torch.tensor([0.0, 0.0, 0.2])
+    ctx = dataclasses.replace(ctx, body_pos=raised)
+    rules = terminations(ctx, cfg.terminations, env.spec.end_effectors, env.spec.joint_limits)
+    assert rules["end_effector_height"].tolist() == [False, True]
+    lenient = terminations(ctx, cfg.terminations, env.spec.end_effectors,
+                           env.spec.joint_limits, scale=torch.tensor(2.0))
+    assert lenient["end_effector_height"].tolist() == [False, False]
+
+
 @pytest.mark.parametrize("margin", [None, 0.05])
 def test_a_joint_driven_past_its_stop_ends_the_episode_where_the_guard_would(
         g1_23, stand, margin):

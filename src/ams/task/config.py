@@ -128,6 +128,9 @@ class TerminationConfig:
     anchor_height: float = 0.25  # m, |z − ẑ| of the anchor body
     anchor_tilt: float = 0.8  # difference of projected gravity z (BeyondMimic)
     end_effector_height: float = 0.25  # m, feet and hands z deviation
+    # m, the same rule on synthetic clips only; None: end_effector_height. A balance clip's
+    # lagging swing foot is a failure long before 0.25 m, a MoCap jump's hand is not.
+    end_effector_height_synthetic: float | None = None
     mean_body_deviation: float = FAILURE_DEVIATION_M
     fall_height: float = 0.2  # m, pelvis below this is a fall
     # rad past any joint's hard limit. MuJoCo's limits are soft (an ankle driven into its
@@ -144,7 +147,8 @@ class TerminationConfig:
     def __post_init__(self) -> None:
         from ams.errors import AmsError
 
-        for name, unit in (("joint_overrun", "rad"), ("swing_foot_contact", "m")):
+        for name, unit in (("joint_overrun", "rad"), ("swing_foot_contact", "m"),
+                           ("end_effector_height_synthetic", "m")):
             value = getattr(self, name)
             if value is not None and not value >= 0:
                 raise AmsError(f"task.terminations.{name} must be >= 0 {unit} or null, got "
