@@ -15,7 +15,8 @@ RULES = ("anchor_height", "anchor_tilt", "end_effector_height", "body_deviation"
 
 def fired_bits(rules: dict[str, torch.Tensor]) -> torch.Tensor:
     """(N,) float: which rules fired, bit i for ``RULES[i]`` (exact in float32)."""
-    return sum(rules[name].float() * float(1 << i) for i, name in enumerate(RULES))
+    bits = torch.stack([rules[name].float() for name in RULES], dim=-1)
+    return bits @ torch.tensor([float(1 << i) for i in range(len(RULES))], device=bits.device)
 
 
 def fired_names(bits: float) -> tuple[str, ...]:
