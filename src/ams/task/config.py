@@ -128,9 +128,6 @@ class TerminationConfig:
     anchor_height: float = 0.25  # m, |z − ẑ| of the anchor body
     anchor_tilt: float = 0.8  # difference of projected gravity z (BeyondMimic)
     end_effector_height: float = 0.25  # m, feet and hands z deviation
-    # m, the same rule on synthetic clips only; None: end_effector_height. A balance clip's
-    # lagging swing foot is a failure long before 0.25 m, a MoCap jump's hand is not.
-    end_effector_height_synthetic: float | None = None
     mean_body_deviation: float = FAILURE_DEVIATION_M
     fall_height: float = 0.2  # m, pelvis below this is a fall
     # rad past any joint's hard limit. MuJoCo's limits are soft (an ankle driven into its
@@ -143,6 +140,10 @@ class TerminationConfig:
     # misses a toe left on the floor under a lifted ankle; this sees the contact itself.
     # None: no such rule (every run before this option).
     swing_foot_contact: float | None = None
+    # m, the foot- and hand-height rule on synthetic clips only; None: end_effector_height.
+    # A balance clip's lagging swing foot is a failure long before 0.25 m, a MoCap jump's
+    # hand is not. (Fields after the positional ones above, which tests construct.)
+    end_effector_height_synthetic: float | None = None
 
     def __post_init__(self) -> None:
         from ams.errors import AmsError
