@@ -227,7 +227,7 @@ def test_a_joint_driven_past_its_stop_ends_the_episode_where_the_guard_would(
         if dones.any():
             break
     assert dones.tolist() == [True, False]
-    assert env.episode_records[-1].joint_overrun == (margin is not None)
+    assert ("joint_overrun" in env.episode_records[-1].ended_by) == (margin is not None)
     fired = {name for name, hit in info.terminations.items() if hit[0]}
     low, high = g1_23.joint_limits[:, 0], g1_23.joint_limits[:, 1]
     if margin is None:
@@ -244,6 +244,8 @@ def test_a_foot_left_on_the_floor_under_a_lifted_reference_ends_the_episode(
     """The toe rest: the reference lifts the left foot 10 cm while the robot keeps it on
     the floor. With ``swing_foot_contact`` set the episode ends on that contact at once;
     without it it runs on (10 cm is inside the foot-height rule)."""
+    from ams.task.terminations import RULES
+
     lifted = copy.deepcopy(stand)
     foot = g1_23.body_names.index(g1_23.foot_bodies[0])
     lifted.body_pos_w[:, foot, 2] += 0.1
@@ -262,6 +264,7 @@ def test_a_foot_left_on_the_floor_under_a_lifted_reference_ends_the_episode(
             fired = {name for name, hit in info.terminations.items() if hit[0]}
             break
     assert fired == ({"swing_foot_contact"} if clearance is not None else set())
+    assert tuple(info.terminations) == RULES  # the order an episode's record packs them in
     if clearance is not None:  # the record names the rule (training logs each rule's share)
         assert env.episode_records[-1].ended_by == ("swing_foot_contact",)
 

@@ -46,11 +46,6 @@ class EpisodeRecord:
     end_frame: int = 0  # the clip frame it ended on (where it failed, if it failed)
     ended_by: tuple[str, ...] = ()  # the termination rules that fired (none: a time-out)
 
-    @property
-    def joint_overrun(self) -> bool:
-        """Ended by the joint-overrun rule (where a guard would have stopped it)."""
-        return "joint_overrun" in self.ended_by
-
 
 @dataclass
 class StepInfo:

@@ -37,16 +37,16 @@ def terminations(ctx: StepContext, cfg: TerminationConfig, end_effectors: list[i
     overrun = torch.maximum(joint_limits[:, 0] - joints, joints - joint_limits[:, 1]).amax(-1)
     guard = float("inf") if cfg.joint_overrun is None else cfg.joint_overrun
     ee_dz = (ctx.body_pos[:, end_effectors, 2] - ctx.ref.body_pos_w[:, end_effectors, 2]).abs()
-    ee_limit = torch.full_like(ee_dz[:, 0], cfg.end_effector_height)
-    if cfg.end_effector_height_synthetic is not None:
-        ee_limit = torch.where(ctx.is_synthetic, cfg.end_effector_height_synthetic, ee_limit)
+    synthetic = cfg.end_effector_height_synthetic
+    ee_limit = cfg.end_effector_height if synthetic is None else torch.where(
+        ctx.is_synthetic, synthetic, cfg.end_effector_height)[:, None]
     clear = float("inf") if cfg.swing_foot_contact is None else cfg.swing_foot_contact
     lifted = ~ctx.ref.contacts & (ctx.ref.foot_clearance > clear)
     return {
         "anchor_height": (ctx.anchor_pos[:, 2] - ctx.ref_anchor_pos[:, 2]).abs()
         > cfg.anchor_height * scale,
         "anchor_tilt": tilt > cfg.anchor_tilt * scale,
-        "end_effector_height": (ee_dz > (ee_limit * scale)[:, None]).any(-1),
+        "end_effector_height": (ee_dz > ee_limit * scale).any(-1),
         "body_deviation": ctx.body_deviation > cfg.mean_body_deviation * scale,
         "fall": ctx.state.body_pos_w[:, 0, 2] < cfg.fall_height,
         "joint_overrun": overrun > guard,
