@@ -487,6 +487,22 @@ def test_a_run_saved_before_the_adaptive_sampling_departures_resumes_without_the
         .adaptive_sampling.refail_share is None
 
 
+def test_a_run_saved_before_the_synthetic_height_rule_resumes_without_it() -> None:
+    """A config.json from before ``end_effector_height_synthetic`` ran BeyondMimic's 0.25 m
+    on every clip: it reads back as that, where a new run takes today's 0.12 m."""
+    from ams.learn.config import TrainConfig, config_from_run, to_dict
+
+    section = to_dict(TrainConfig())
+    del section["task"]["terminations"]["end_effector_height_synthetic"]
+    old = config_from_run({"kind": "teacher", "train": section}, "old").task.terminations
+    assert old.end_effector_height_synthetic is None
+    assert TrainConfig().task.terminations.end_effector_height_synthetic == 0.12
+    kept = to_dict(TrainConfig())  # a config that names it keeps what it says
+    kept["task"]["terminations"]["end_effector_height_synthetic"] = 0.2
+    assert config_from_run({"kind": "teacher", "train": kept}, "new") \
+        .task.terminations.end_effector_height_synthetic == 0.2
+
+
 def test_command_latency_is_drawn_per_episode_within_its_range(g1_23, stand):
     env = TrackingEnv(_preset(latency_substeps=(1, 2)), g1_23, [stand], num_envs=16,
                       runtime=ONE_THREAD)

@@ -258,6 +258,8 @@ DISTILL_FIELDS = ("distill_learning_rate", "distill_epochs", "distill_gradient_l
 
 # Adaptive sampling's departures, as a run saved before each existed ran without it.
 _ADAPTIVE_BEFORE = {"rank_within_source": False, "refail_share": None}
+# Termination rules whose default is no longer "off", as a run saved before each ran.
+_TERMINATIONS_BEFORE = {"end_effector_height_synthetic": None}
 
 
 def _migrated(section: object, student: bool = False) -> object:
@@ -265,7 +267,8 @@ def _migrated(section: object, student: bool = False) -> object:
     ``threads`` sat inside ``task`` before they moved to ``runtime``; a student distilled
     before the student's look-ahead existed observed none (its network's input says so)
     and one distilled before the student had its own size has its teacher's; a run saved
-    before an adaptive-sampling departure existed resumes without it."""
+    before an adaptive-sampling departure or a termination rule's default existed resumes
+    as it ran."""
     if not isinstance(section, dict):
         return section
     if student and "student_hidden_dims" not in section and isinstance(
@@ -277,6 +280,10 @@ def _migrated(section: object, student: bool = False) -> object:
     task = section.get("task")
     if not isinstance(task, dict):
         return section
+    rules = task.get("terminations")
+    if isinstance(rules, dict) and any(k not in rules for k in _TERMINATIONS_BEFORE):
+        task = {**task, "terminations": {**_TERMINATIONS_BEFORE, **rules}}
+        section = {**section, "task": task}
     observations = task.get("observations")
     if student and isinstance(observations, dict) and \
             "student_future_steps" not in observations:
