@@ -50,6 +50,27 @@ def test_standing_robot_feels_its_weight_on_the_feet(g1_23):
     assert float(force[:, others].max()) < 1.0
 
 
+def test_recorded_steps_replay_to_the_same_physics(g1_23):
+    """`ams bench train` times a rollout's physics bare from what step() recorded: the
+    recording must carry all the next substeps read (PD targets, warm start, velocities)."""
+    qpos, qvel = _moving_start(g1_23, 3)
+    rollout = MujocoCpuBackend(g1_23, 3, threads=2)
+    rollout.reset(np.arange(3), qpos, qvel)
+    rollout.recorded = []
+    targets = np.tile(g1_23.default_joint_pos, (3, 1))
+    after = []
+    for k in range(3):  # new PD targets every step, as a policy sends them
+        rollout.set_targets(torch.tensor(targets + 0.1 * np.sin(k + np.arange(3))[:, None]))
+        rollout.step()
+        after.append([d.qpos.copy() for d in rollout.datas])
+    replay = MujocoCpuBackend(g1_23, 3, threads=1)
+    for states, expected in zip(rollout.recorded, after, strict=True):
+        replay.set_integration_states(states)
+        replay.bare_physics_step()
+        for data, qpos_after in zip(replay.datas, expected, strict=True):
+            np.testing.assert_array_equal(data.qpos, qpos_after)
+
+
 def test_threads_do_not_change_the_physics(g1_23):
     qpos, qvel = _moving_start(g1_23, 4)
     results = []

@@ -487,6 +487,8 @@ def test_bench_train_splits_an_iteration_against_bare_physics() -> None:
     assert data["num_envs"] == 4 and data["rounds"] == 2 and data["motions"] == "standing"
     assert data["train_env_steps_per_s"] > 0 and data["physics_env_steps_per_s"] > 0
     assert data["ratio"] > 0 and data["physics_in_loop_factor"] > 0
+    assert data["physics_step_factor"] > 0 and data["replayed_to_held_factor"] > 0
+    assert data["ratio_held_targets"] > 0 and data["physics_held_targets_env_steps_per_s"] > 0
     shares = data["shares"]
     assert set(shares) == {"physics", "task", "policy", "update", "other"}
     assert all(shares[k] > 0 for k in ("physics", "task", "policy", "update"))

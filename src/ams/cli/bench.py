@@ -81,7 +81,10 @@ def bench_train_command(
                   f"{result['physics_env_steps_per_s']:.0f} env-steps/s, ratio "
                   f"{result['ratio']:.2f} (goal {result['goal_ratio']}); an iteration "
                   f"{result['iteration_s']:.2f} s: {shares}; physics in the loop "
-                  f"x{result['physics_in_loop_factor']:.2f} its bare time")
+                  f"x{result['physics_in_loop_factor']:.2f} the same physics bare (ratio "
+                  f"{result['ratio_held_targets']:.2f} against bare physics with the PD "
+                  f"targets held, the rollout's physics x{result['replayed_to_held_factor']:.2f}"
+                  f" that)")
 
 
 @bench_app.command("deploy")

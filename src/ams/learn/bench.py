@@ -1,9 +1,12 @@
 """`ams bench train`: end-to-end PPO iterations against bare physics of the same robots.
 
-Rounds alternate: bare ``mj_step`` × decimation for one rollout's worth of steps, started
-from the training robots as they stand, then one training iteration (collection and
-update) on the laptop budget's sizes. Both use the same cores in the same run, so a busy
-machine slows both alike; the ratio is the median over rounds. Each iteration is split into
+Each round: an untimed training iteration whose physics inputs are recorded (every robot's
+state before each step: PD targets, warm start, resets), that physics replayed as bare
+``mj_step`` × decimation — the baseline —, then one timed training iteration (collection
+and update) on the laptop budget's sizes; beside them, bare physics from the robots as
+they stand with their PD targets held (the baseline before 2026-12-25) and the backend's
+whole steps back to back. All use the same cores in the same run, so a busy machine slows
+them alike; each ratio is the median over rounds. Each iteration is split into
 physics, task maths, policy (acting, storage, returns) and the PPO update, which shows where
 the time beyond the physics goes.
 """
@@ -23,11 +26,16 @@ from ams.learn.train import Trainer, load_library_clips
 from ams.robot import load_robot
 from ams.robot.g1 import DEFAULT_ROBOT
 from ams.sim import MujocoCpuBackend
-from ams.task.bench import bare_physics_seconds
+from ams.task.bench import backend_step_seconds, bare_physics_seconds, replayed_physics_seconds
 from ams.task.motions import standing_reference
 
 GOAL_RATIO = 0.5
 PHASES = ("physics", "task", "policy", "update")
+
+
+def _median_ratio(physics: list[float], iterations: list[float]) -> float:
+    """Median over rounds: a burst of load from a neighbour spoils a round, not the result."""
+    return round(float(np.median(np.array(physics) / np.array(iterations))), 3)
 
 
 def bench_train(motions: Path | None = None, num_envs: int | None = None, rounds: int = 10,
@@ -57,10 +65,15 @@ def bench_train(motions: Path | None = None, num_envs: int | None = None, rounds
         steps = cfg.ppo.num_steps_per_env
         for _ in range(warmup):
             trainer.iterate()
-        physics_times, iteration_times = [], []
+        held_times, step_times, replay_times, iteration_times = [], [], [], []
         phases: dict[str, list[float]] = {p: [] for p in PHASES}
         for _ in range(rounds):
-            physics_times.append(bare_physics_seconds(backend, physics, steps))
+            held_times.append(bare_physics_seconds(backend, physics, steps))
+            step_times.append(backend_step_seconds(backend, physics, steps))
+            backend.recorded = []  # an untimed iteration whose physics is replayed bare
+            trainer.iterate()
+            inputs, backend.recorded = backend.recorded, None
+            replay_times.append(replayed_physics_seconds(backend, inputs))
             logs = trainer.iterate()
             iteration_times.append(logs["Perf/iteration_s"])
             for phase in PHASES:
@@ -79,12 +92,24 @@ def bench_train(motions: Path | None = None, num_envs: int | None = None, rounds
         "rounds": rounds, "compiled": compile_task,
         "mixed_precision": cfg.ppo.mixed_precision,
         "train_env_steps_per_s": round(samples / total, 1),
-        "physics_env_steps_per_s": round(samples / sum(physics_times), 1),
-        "ratio": round(float(np.median(np.array(physics_times) / np.array(iteration_times))), 3),
+        # The baseline: the rollout's own physics (its states, PD targets and resets) bare.
+        "physics_env_steps_per_s": round(samples / sum(replay_times), 1),
+        "ratio": _median_ratio(replay_times, iteration_times),
+        # The baseline before 2026-12-25: the same robots with their PD targets held for
+        # the rollout's steps, an easier solve (fewer constraint iterations).
+        "physics_held_targets_env_steps_per_s": round(samples / sum(held_times), 1),
+        "ratio_held_targets": _median_ratio(held_times, iteration_times),
         "iteration_s": round(total / rounds, 3),
         "shares": shares,
-        # The physics inside the loop against the same steps bare: >1 is what the loop's
-        # other work costs the engine (cold caches, waking threads).
-        "physics_in_loop_factor": round(sum(phases["physics"]) / sum(physics_times), 2),
+        # The physics inside the loop against the same physics bare: >1 is what the
+        # backend's own work (kinematics, copies) and the loop's other work between the
+        # steps (cold caches, waking threads) cost the engine.
+        "physics_in_loop_factor": round(sum(phases["physics"]) / sum(replay_times), 2),
+        # The backend's whole steps back to back against bare, both with held targets:
+        # the backend's own part of that factor.
+        "physics_step_factor": round(sum(step_times) / sum(held_times), 2),
+        # The rollout's physics against held targets: what the policy's changing targets
+        # and the resets add to the solve itself.
+        "replayed_to_held_factor": round(sum(replay_times) / sum(held_times), 2),
         "goal_ratio": GOAL_RATIO,
     }

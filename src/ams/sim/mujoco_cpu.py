@@ -74,6 +74,10 @@ class MujocoCpuBackend:
         self._buffers = (self.qpos, self.qvel, self.xpos, self.xmat, self.cvel, self.com,
                          self.cfrc)
         self.raw = tuple(torch.from_numpy(b) for b in self._buffers)
+        # A list: step() appends every robot's integration state (pose, velocity, PD
+        # targets, warm start, applied forces) before its substeps, so that `ams bench
+        # train` can time the same physics bare. None: nothing recorded.
+        self.recorded: list[np.ndarray] | None = None
         self._joint_qpos = torch.as_tensor(self._qadr, dtype=torch.long)
         self._joint_qvel = torch.as_tensor(self._vadr, dtype=torch.long)
         # A full integration state (time 0, no warm start, no applied forces) that a reset
@@ -150,6 +154,8 @@ class MujocoCpuBackend:
         for view, row, late in zip(self._ctrl_views, self.ctrl, self.latency, strict=True):
             if not late:  # a late env's worker sets them after its first substeps
                 view[:] = row
+        if self.recorded is not None:
+            self.recorded.append(self.integration_states())
         self._run(self._step_one)
         self._copy_out(range(self.num_envs))
 
@@ -219,21 +225,31 @@ class MujocoCpuBackend:
     def state_dict(self) -> dict[str, torch.Tensor]:
         """Every robot's full integration state (incl. the solver's warm start) and the
         task-facing buffers as they are: restoring both continues the run bit for bit."""
-        states = np.zeros((self.num_envs, self._state_size))
-        for env, data in enumerate(self.datas):
-            mujoco.mj_getState(self.models[env], data, states[env], self._state_spec)
-        out = {"integration": torch.from_numpy(states), "ctrl": torch.from_numpy(self.ctrl.copy()),
+        out = {"integration": torch.from_numpy(self.integration_states()),
+               "ctrl": torch.from_numpy(self.ctrl.copy()),
                "latency": torch.from_numpy(self.latency.copy())}
         out.update({f"buffer{i}": torch.from_numpy(b.copy()) for i, b in enumerate(self._buffers)})
         return out
+
+    def integration_states(self) -> np.ndarray:
+        """(N, ·) every robot's mjSTATE_INTEGRATION: all that its next mj_step reads."""
+        states = np.zeros((self.num_envs, self._state_size))
+        for env, data in enumerate(self.datas):
+            mujoco.mj_getState(self.models[env], data, states[env], self._state_spec)
+        return states
+
+    def set_integration_states(self, states: np.ndarray) -> None:
+        """Put every robot in the state ``integration_states`` returned (the task-facing
+        buffers are left as they are)."""
+        for env, data in enumerate(self.datas):
+            mujoco.mj_setState(self.models[env], data, states[env], self._state_spec)
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
         states = state["integration"].numpy()
         if states.shape != (self.num_envs, self._state_size):
             raise ValueError(f"simulator state of shape {tuple(states.shape)}, expected "
                              f"{(self.num_envs, self._state_size)}")
-        for env, data in enumerate(self.datas):
-            mujoco.mj_setState(self.models[env], data, states[env], self._state_spec)
+        self.set_integration_states(states)
         self.ctrl[:] = state["ctrl"].numpy()
         # A state saved before command latency existed had none.
         self.latency[:] = state["latency"].numpy() if "latency" in state else 0

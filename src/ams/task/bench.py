@@ -44,18 +44,48 @@ def synchronize(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def bare_physics_seconds(source: Backend, physics: Backend, steps: int) -> float:
-    """Seconds for ``steps`` bare physics steps of ``physics`` started from ``source``'s
-    robots as they stand (pose, velocity, PD targets, warm start): the baseline round of
-    every benchmark here, on the same physical situations as the side it is compared to."""
+def _seconds_from(source: Backend, physics: Backend, steps: int,
+                  step: Callable[[], object]) -> float:
+    """Seconds for ``steps`` calls of ``step`` after ``physics`` takes ``source``'s robots
+    as they stand (pose, velocity, PD targets, warm start)."""
     physics.load_state_dict(source.state_dict())
     device = physics.raw[0].device
     synchronize(device)
     tick = time.perf_counter()
     for _ in range(steps):
-        physics.bare_physics_step()
+        step()
     synchronize(device)
     return time.perf_counter() - tick
+
+
+def bare_physics_seconds(source: Backend, physics: Backend, steps: int) -> float:
+    """Seconds for ``steps`` bare physics steps of ``physics`` from ``source``'s robots: the
+    baseline round of every benchmark here, on the same physical situations as the side it
+    is compared to."""
+    return _seconds_from(source, physics, steps, physics.bare_physics_step)
+
+
+def backend_step_seconds(source: Backend, physics: Backend, steps: int) -> float:
+    """Seconds for ``steps`` whole backend steps of ``physics`` (the substeps, then the
+    kinematics the task reads and the copies into its buffers) from ``source``'s robots,
+    back to back: the loop's physics without the loop's other work between the steps."""
+    return _seconds_from(source, physics, steps, physics.step)
+
+
+def replayed_physics_seconds(physics: MujocoCpuBackend, inputs: list[np.ndarray]) -> float:
+    """Seconds of bare ``mj_step`` × decimation for the steps a rollout took, each from the
+    robots' recorded states (``MujocoCpuBackend.recorded``: PD targets, warm start and
+    resets as the rollout had them), so it is the same physics as the rollout's, without
+    its other work; ``physics`` is put back as it was."""
+    saved = physics.state_dict()
+    total = 0.0
+    for states in inputs:
+        physics.set_integration_states(states)
+        tick = time.perf_counter()
+        physics.bare_physics_step()
+        total += time.perf_counter() - tick
+    physics.load_state_dict(saved)
+    return total
 
 
 def _op_cost_us(before: Callable[[], object], samples: int = 40) -> float:

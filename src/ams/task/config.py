@@ -143,8 +143,9 @@ class TerminationConfig:
     # m, the foot- and hand-height rule on synthetic clips only; None: end_effector_height.
     # A balance clip's lagging swing foot is a failure long before 0.25 m, a MoCap jump's
     # hand is not. 0.12 met milestone 1 (two synthetic clips in 20 minutes) at every seed
-    # measured (0.25: three of four) and the hour's library at two seeds of three (0.25:
-    # one; docs/experiments.md, "The synthetic clips' 0.12 m height rule by default").
+    # measured (0.25: three of four); on the hour's library the two tie on one guest (three
+    # seeds of four each; docs/experiments.md, "Same-guest pairs of the synthetic height
+    # rule at four seeds").
     # A run saved before this field existed resumes with None (learn/config.py).
     # (Fields after the positional ones above, which tests construct.)
     end_effector_height_synthetic: float | None = 0.12
