@@ -71,6 +71,29 @@ def test_recorded_steps_replay_to_the_same_physics(g1_23):
             np.testing.assert_array_equal(data.qpos, qpos_after)
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_work_alongside_a_step_runs_once_before_it_ends_and_leaves_the_physics(g1_23,
+                                                                               threads):
+    """The trainer runs the critic beside the physics (SimBackend.step's ``alongside``):
+    it is called once, while the step is under way (the task's buffers still hold the
+    state before it), and the robots end where a step without it leaves them."""
+    qpos, qvel = _moving_start(g1_23, 4)
+    plain, beside = (MujocoCpuBackend(g1_23, 4, threads=threads) for _ in range(2))
+    targets = torch.tensor(np.tile(g1_23.default_joint_pos, (4, 1)) + 0.1)
+    for backend in (plain, beside):
+        backend.reset(np.arange(4), qpos, qvel)
+        backend.set_targets(targets)
+    before = beside.qpos.copy()
+    seen: list[np.ndarray] = []
+    plain.step()
+    beside.step(alongside=lambda: seen.append(beside.qpos.copy()))
+    assert len(seen) == 1
+    np.testing.assert_array_equal(seen[0], before)
+    for a, b in zip(plain.raw, beside.raw, strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert not np.array_equal(beside.qpos, before)
+
+
 def test_threads_do_not_change_the_physics(g1_23):
     qpos, qvel = _moving_start(g1_23, 4)
     results = []

@@ -10,13 +10,16 @@ import time
 import numpy as np
 import pytest
 import torch
+from rsl_rl.modules.normalization import EmpiricalNormalization
 
 from ams.errors import AmsError
 from ams.evaluate.policy import Policy
 from ams.learn import session
 from ams.learn.curriculum import TerminationCurriculum
+from ams.learn.normalization import TwoPassNormalization
 from ams.learn.policy_average import AVERAGE_KEY
 from ams.learn.rundir import RunDir
+from ams.learn.split_act import split_act
 from ams.motion.library import Library
 from ams.task.motions import standing_reference
 
@@ -98,6 +101,58 @@ def test_resume_continues_iterations_and_adaptive_state(teacher_run, tmp_path):
     saved = state["algorithm"]["actor_state_dict"]
     torch.testing.assert_close(normaliser._mean, saved["obs_normalizer._mean"])
     assert trainer.train() == "max_iterations" and trainer.iteration == 3
+
+
+def _transition_of(alg, obs, split: bool) -> dict:
+    """What one act leaves for the update, from the same random state: rsl-rl's whole
+    ``act``, or ``split_act`` with its rest called (as the physics step does)."""
+    torch.manual_seed(11)
+    with torch.no_grad():
+        if split:
+            _, rest = split_act(alg, obs)
+            rest()
+        else:
+            alg.act(obs)
+    stored = dict(vars(alg.transition))
+    alg.transition.clear()
+    return stored
+
+
+def _assert_same_transition(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for key, value in a.items():
+        if isinstance(value, torch.Tensor):
+            torch.testing.assert_close(b[key], value, rtol=0, atol=0, msg=key)
+        elif isinstance(value, tuple) and value and isinstance(value[0], torch.Tensor):
+            for x, y in zip(value, b[key], strict=True):
+                torch.testing.assert_close(y, x, rtol=0, atol=0, msg=key)
+        elif key == "observations":
+            assert value is b[key] or value.keys() == b[key].keys()
+        else:
+            assert value == b[key], key
+
+
+def test_split_act_stores_what_rsl_rls_act_stores(library, teacher_run, tmp_path):
+    """The trainer acts in two halves (the action, then the value or the teacher's label
+    beside the physics): PPO's and DAgger's updates must read the transition rsl-rl's own
+    ``act`` stores, bit for bit."""
+    teacher = session.new_teacher("ams", library, tmp_path / "t", **_teacher())
+    student = session.new_student(teacher_run, tmp_path / "s", **_small())
+    for trainer, filled in ((teacher, ("values", "actions_log_prob", "distribution_params")),
+                            (student, ("privileged_actions",))):
+        obs = trainer.venv.get_observations()
+        whole = _transition_of(trainer.alg, obs, split=False)
+        halves = _transition_of(trainer.alg, obs, split=True)
+        assert all(whole[key] is not None for key in filled)
+        _assert_same_transition(whole, halves)
+
+
+def test_the_models_normalise_with_the_two_pass_variance(library, teacher_run, tmp_path):
+    teacher = session.new_teacher("ams", library, tmp_path / "t", **_teacher())
+    student = session.new_student(teacher_run, tmp_path / "s", **_small())
+    for model in (teacher.alg.actor, teacher.alg.critic, student.alg.student):
+        normalisers = [m for m in model.modules() if isinstance(m, EmpiricalNormalization)]
+        assert normalisers and all(type(m) is TwoPassNormalization for m in normalisers)
 
 
 def test_ctrl_c_saves_a_checkpoint(library, tmp_path):
@@ -493,6 +548,7 @@ def test_bench_train_splits_an_iteration_against_bare_physics() -> None:
     assert set(shares) == {"physics", "task", "policy", "update", "other"}
     assert all(shares[k] > 0 for k in ("physics", "task", "policy", "update"))
     assert abs(sum(shares.values()) - 1.0) < 0.01
+    assert 0 < data["policy_beside_physics_share"] < shares["physics"]  # the critic, beside
 
 
 @pytest.mark.parametrize("mode", ["augment", "loss"])

@@ -8,7 +8,8 @@ they stand with their PD targets held (the baseline before 2026-12-25) and the b
 whole steps back to back. All use the same cores in the same run, so a busy machine slows
 them alike; each ratio is the median over rounds. Each iteration is split into
 physics, task maths, policy (acting, storage, returns) and the PPO update, which shows where
-the time beyond the physics goes.
+the time beyond the physics goes; the policy's value estimate runs beside the physics
+(learn/split_act.py), so its time is inside the physics' share, and reported apart too.
 """
 
 from __future__ import annotations
@@ -65,7 +66,7 @@ def bench_train(motions: Path | None = None, num_envs: int | None = None, rounds
         steps = cfg.ppo.num_steps_per_env
         for _ in range(warmup):
             trainer.iterate()
-        held_times, step_times, replay_times, iteration_times = [], [], [], []
+        held_times, step_times, replay_times, iteration_times, beside = [], [], [], [], []
         phases: dict[str, list[float]] = {p: [] for p in PHASES}
         for _ in range(rounds):
             held_times.append(bare_physics_seconds(backend, physics, steps))
@@ -76,6 +77,7 @@ def bench_train(motions: Path | None = None, num_envs: int | None = None, rounds
             replay_times.append(replayed_physics_seconds(backend, inputs))
             logs = trainer.iterate()
             iteration_times.append(logs["Perf/iteration_s"])
+            beside.append(logs["Perf/policy_beside_physics_s"])
             for phase in PHASES:
                 phases[phase].append(logs[f"Perf/{phase}_s"])
         physics.close()
@@ -101,6 +103,8 @@ def bench_train(motions: Path | None = None, num_envs: int | None = None, rounds
         "ratio_held_targets": _median_ratio(held_times, iteration_times),
         "iteration_s": round(total / rounds, 3),
         "shares": shares,
+        # The policy's work run beside the physics (inside the physics' share).
+        "policy_beside_physics_share": round(sum(beside) / total, 3),
         # The physics inside the loop against the same physics bare: >1 is what the
         # backend's own work (kinematics, copies) and the loop's other work between the
         # steps (cold caches, waking threads) cost the engine.

@@ -35,9 +35,11 @@ from ams.learn.distributed import (
     sum_over_ranks,
 )
 from ams.learn.models import model_spec
+from ams.learn.normalization import use_two_pass_normalization
 from ams.learn.policy_average import AVERAGE_KEY, PolicyAverage
 from ams.learn.reward_shaping import ErrorTable, update_sigma
 from ams.learn.rundir import RunDir
+from ams.learn.split_act import split_act
 from ams.learn.start_bins import StartBins
 from ams.learn.symmetry import use_lean_mirror_loss
 from ams.learn.vecenv import RslEnv
@@ -113,6 +115,8 @@ class Trainer:
         self.venv = RslEnv(self.env)
         with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models
             self.alg = self.build_algorithm()
+        use_two_pass_normalization(*(m for m in vars(self.alg).values()
+                                     if isinstance(m, torch.nn.Module)))
         if self.ranks.distributed:
             self.alg.broadcast_parameters()
         # The deployable policy: a moving average of the trained one's weights (or itself).
@@ -338,13 +342,23 @@ class Trainer:
         self.alg.train_mode()
         self.env.physics_s = 0.0
         policy_s = 0.0  # the policy's share of the rollout: acting, storage, returns
+        beside_s = 0.0  # the policy's work run beside the physics (inside physics_s)
+
+        def timed(rest: Callable[[], None]) -> Callable[[], None]:
+            def run() -> None:
+                nonlocal beside_s
+                tick = time.perf_counter()
+                rest()
+                beside_s += time.perf_counter() - tick
+            return run
+
         with torch.no_grad():
             for _ in range(steps):
                 tick = time.perf_counter()
-                actions = self.alg.act(obs)
+                actions, rest = split_act(self.alg, obs)
                 policy_s += time.perf_counter() - tick
                 motions.append(self.env.motion)  # replaced, not changed in place, by a step
-                obs, rewards, dones, extras = self.venv.step(actions)
+                obs, rewards, dones, extras = self.venv.step(actions, timed(rest))
                 tick = time.perf_counter()
                 self.alg.process_env_step(obs, rewards, dones, extras)
                 policy_s += time.perf_counter() - tick
@@ -396,6 +410,7 @@ class Trainer:
         logs["Perf/policy_s"] = policy_s
         logs["Perf/task_s"] = collect - self.env.physics_s - policy_s
         logs["Perf/update_s"] = update_s
+        logs["Perf/policy_beside_physics_s"] = beside_s
         logs["Policy/learning_rate"] = float(self.alg.learning_rate)
         logs["Curriculum/termination_scale"] = float(self.env.adaptive.termination_scale)
         if self.cfg.task.assist:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -105,8 +106,8 @@ class RslEnv(VecEnv):
     def get_observations(self) -> TensorDict:
         return self._pack(self._obs)
 
-    def step(self, actions: torch.Tensor):
-        obs, rewards, dones, info = self.env.step(actions)
+    def step(self, actions: torch.Tensor, alongside: Callable[[], object] | None = None):
+        obs, rewards, dones, info = self.env.step(actions, alongside)
         if self.drift is not None:
             self.drift.advance(self.env.generator, dones.bool())
         obs = self._noisy(obs)

@@ -7,6 +7,7 @@ embedded default; a GPU backend (MuJoCo Warp) fits the same protocol.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -64,8 +65,11 @@ class SimBackend(Protocol):
         environments the new targets act only after ``substeps`` physics substeps (0 to
         decimation − 1), the previous ones holding until then."""
 
-    def step(self) -> None:
-        """Advance every environment by one policy period."""
+    def step(self, alongside: Callable[[], object] | None = None) -> None:
+        """Advance every environment by one policy period. ``alongside``: work for the
+        calling thread while the physics runs (it must not touch the simulator's state):
+        the CPU backend's other threads step robots meanwhile, a GPU's kernels run after
+        their launch returns."""
 
     def set_root_wrench(self, wrench: np.ndarray) -> None:
         """World force and torque (N, 6) on the root body, held over the next steps."""

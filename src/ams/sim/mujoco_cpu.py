@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 import mujoco
@@ -132,11 +133,12 @@ class MujocoCpuBackend:
             self._substeps(model, data)
         self._derive(model, data)
 
-    def _run(self, fn) -> None:
+    def _run(self, fn, alongside: Callable[[], object] | None = None) -> None:
         """``fn(env)`` for every environment, the calling thread and the pool's threads
         each taking the next environment not yet taken. A fixed split waited for whichever
         thread the VM had descheduled; taking work as it comes lets the awake thread do more.
-        (Drawing from one range iterator is atomic under the GIL.)"""
+        (Drawing from one range iterator is atomic under the GIL.) ``alongside`` runs on
+        the calling thread first, while the pool's threads have started on the robots."""
         envs = iter(range(self.num_envs))
 
         def work() -> None:
@@ -145,18 +147,20 @@ class MujocoCpuBackend:
 
         futures = [self._pool.submit(work) for _ in range(self.threads - 1)] \
             if self._pool else []
+        if alongside is not None:
+            alongside()
         work()
         for future in futures:
             future.result()
 
     # -- the backend interface -----------------------------------------------------------
-    def step(self) -> None:
+    def step(self, alongside: Callable[[], object] | None = None) -> None:
         for view, row, late in zip(self._ctrl_views, self.ctrl, self.latency, strict=True):
             if not late:  # a late env's worker sets them after its first substeps
                 view[:] = row
         if self.recorded is not None:
             self.recorded.append(self.integration_states())
-        self._run(self._step_one)
+        self._run(self._step_one, alongside)
         self._copy_out(range(self.num_envs))
 
     def bare_physics_step(self) -> None:

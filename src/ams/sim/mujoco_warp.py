@@ -16,7 +16,7 @@ same fields the C backend changes per model copy.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import mujoco
@@ -145,7 +145,14 @@ class MujocoWarpBackend:
         smooth.com_vel(m, d)
 
     # -- the backend interface -----------------------------------------------------------
-    def step(self) -> None:
+    def step(self, alongside: Callable[[], object] | None = None) -> None:
+        self._launch_period()
+        if alongside is not None:
+            # After the launch: on CUDA its kernels queue behind the physics (torch's stream
+            # waits for Warp's), while their launches here overlap the GPU's work.
+            alongside()
+
+    def _launch_period(self) -> None:
         wp = self._wp
         with self._device_work():
             if not self.device.is_cuda:

@@ -8,6 +8,7 @@ reset of finished environments (reference state initialisation) → observations
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -213,8 +214,10 @@ class TrackingEnv:
         return kernels.context(self.spec, self.backend.raw, self.episode)
 
     # -- the step ------------------------------------------------------------------------
-    def step(self, actions: torch.Tensor):
-        """Advance one policy period; returns (observations, rewards, dones, info)."""
+    def step(self, actions: torch.Tensor, alongside: Callable[[], object] | None = None):
+        """Advance one policy period; returns (observations, rewards, dones, info).
+        ``alongside``: the caller's work that needs neither the physics' result nor its
+        state (the policy's value estimate), run while the physics steps (SimBackend.step)."""
         commanded = self._joint_targets(self.spec, actions.detach(), self.episode,
                                         self.randomizer.delay, self.randomizer.joint_offset)
         self.episode = commanded.episode
@@ -229,7 +232,7 @@ class TrackingEnv:
             if len(due):
                 self.backend.add_root_velocity(due, delta)
         tick = time.perf_counter()
-        self.backend.step()
+        self.backend.step(alongside)
         self.physics_s += time.perf_counter() - tick
         # Before this step's resets overwrite it.
         qpos = self.backend.qpos.copy() if self.keep_context else None
