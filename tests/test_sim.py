@@ -94,6 +94,22 @@ def test_work_alongside_a_step_runs_once_before_it_ends_and_leaves_the_physics(g
     assert not np.array_equal(beside.qpos, before)
 
 
+def test_an_interrupted_alongside_raises_once_the_workers_are_done(g1_23):
+    """Ctrl-C in the work beside the physics must not leave the pool's thread stepping
+    robots while the trainer saves its checkpoint: the step waits for it, then raises."""
+    backend = MujocoCpuBackend(g1_23, 16, threads=2)
+    start = [d.time for d in backend.datas]
+
+    def interrupted() -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        backend.step(alongside=interrupted)
+    # The calling thread stepped none; the pool's thread took every robot and is done.
+    assert all(d.time > t for d, t in zip(backend.datas, start, strict=True))
+    backend.close()
+
+
 def test_threads_do_not_change_the_physics(g1_23):
     qpos, qvel = _moving_start(g1_23, 4)
     results = []

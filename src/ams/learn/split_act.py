@@ -5,8 +5,8 @@ estimate, DAgger's teacher label. The environment needs only the action, so the 
 run on the calling thread while the simulator's other threads step the robots
 (``SimBackend.step``'s ``alongside``); on the laptop's two cores the critic's ~0.6 ms of
 each ~1.3 ms call then overlaps the physics instead of leaving a core idle. Each half is
-rsl-rl 5.5's own ``act`` split in two (tests/test_split_act.py holds them to the
-transition ``act`` stores)."""
+rsl-rl 5.5's own ``act`` split in two (tests/test_train.py holds them to the transition
+``act`` stores)."""
 
 from __future__ import annotations
 

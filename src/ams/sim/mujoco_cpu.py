@@ -147,11 +147,13 @@ class MujocoCpuBackend:
 
         futures = [self._pool.submit(work) for _ in range(self.threads - 1)] \
             if self._pool else []
-        if alongside is not None:
-            alongside()
-        work()
-        for future in futures:
-            future.result()
+        try:
+            if alongside is not None:
+                alongside()
+            work()
+        finally:  # never return (or raise, e.g. on Ctrl-C) while a worker still steps
+            for future in futures:
+                future.result()
 
     # -- the backend interface -----------------------------------------------------------
     def step(self, alongside: Callable[[], object] | None = None) -> None:
