@@ -19,7 +19,6 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 from ams.learn.config import train_config
@@ -27,16 +26,16 @@ from ams.learn.train import Trainer, load_library_clips
 from ams.robot import load_robot
 from ams.robot.g1 import DEFAULT_ROBOT
 from ams.sim import MujocoCpuBackend
-from ams.task.bench import backend_step_seconds, bare_physics_seconds, replayed_physics_seconds
+from ams.task.bench import (
+    backend_step_seconds,
+    bare_physics_seconds,
+    median_ratio,
+    replayed_physics_seconds,
+)
 from ams.task.motions import standing_reference
 
 GOAL_RATIO = 0.5
 PHASES = ("physics", "task", "policy", "update")
-
-
-def _median_ratio(physics: list[float], iterations: list[float]) -> float:
-    """Median over rounds: a burst of load from a neighbour spoils a round, not the result."""
-    return round(float(np.median(np.array(physics) / np.array(iterations))), 3)
 
 
 def bench_train(motions: Path | None = None, num_envs: int | None = None, rounds: int = 10,
@@ -96,11 +95,11 @@ def bench_train(motions: Path | None = None, num_envs: int | None = None, rounds
         "train_env_steps_per_s": round(samples / total, 1),
         # The baseline: the rollout's own physics (its states, PD targets and resets) bare.
         "physics_env_steps_per_s": round(samples / sum(replay_times), 1),
-        "ratio": _median_ratio(replay_times, iteration_times),
+        "ratio": median_ratio(replay_times, iteration_times),
         # The baseline before 2026-12-25: the same robots with their PD targets held for
         # the rollout's steps, an easier solve (fewer constraint iterations).
         "physics_held_targets_env_steps_per_s": round(samples / sum(held_times), 1),
-        "ratio_held_targets": _median_ratio(held_times, iteration_times),
+        "ratio_held_targets": median_ratio(held_times, iteration_times),
         "iteration_s": round(total / rounds, 3),
         "shares": shares,
         # The policy's work run beside the physics (inside the physics' share).

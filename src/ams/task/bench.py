@@ -44,6 +44,12 @@ def synchronize(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
+def median_ratio(baseline: list[float], measured: list[float]) -> float:
+    """Median over rounds of baseline time / measured time: a burst of load from a
+    neighbour spoils a round, not the result."""
+    return round(float(np.median(np.array(baseline) / np.array(measured))), 3)
+
+
 def _seconds_from(source: Backend, physics: Backend, steps: int,
                   step: Callable[[], object]) -> float:
     """Seconds for ``steps`` calls of ``step`` after ``physics`` takes ``source``'s robots
@@ -148,7 +154,6 @@ def bench_sim(robot_name: str = DEFAULT_ROBOT, num_envs: int = 64, seconds: floa
     steps = len(task_times) * steps_per_round * num_envs
     task_rate = steps / sum(task_times)
     physics_rate = steps / sum(physics_times)
-    ratio = float(np.median(np.array(physics_times) / np.array(task_times)))
     return {
         "robot": robot_name, "num_envs": num_envs, "backend": backend_kind,
         "device": str(env.device),
@@ -157,7 +162,7 @@ def bench_sim(robot_name: str = DEFAULT_ROBOT, num_envs: int = 64, seconds: floa
         "warmup_s": round(warmup_s, 1), "rounds": len(task_times),
         "task_env_steps_per_s": round(task_rate, 1),
         "physics_env_steps_per_s": round(physics_rate, 1),
-        "ratio": round(ratio, 3),
+        "ratio": median_ratio(physics_times, task_times),
         "warm_op_us": warm_op_us, "op_after_physics_us": op_after_physics_us,
         "goal_ratio": GOAL_RATIO, "goal_task_env_steps_per_s": GOAL_TASK_STEPS_PER_S,
     }
