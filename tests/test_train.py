@@ -127,17 +127,24 @@ def _assert_same_transition(a: dict, b: dict) -> None:
             for x, y in zip(value, b[key], strict=True):
                 torch.testing.assert_close(y, x, rtol=0, atol=0, msg=key)
         elif key == "observations":
-            assert value is b[key] or value.keys() == b[key].keys()
+            assert value is b[key]
         else:
             assert value == b[key], key
 
 
-def test_split_act_stores_what_rsl_rls_act_stores(library, teacher_run, tmp_path):
+@pytest.fixture(scope="module")
+def fresh_pair(library, teacher_run, tmp_path_factory):
+    """A new PPO teacher and a new DAgger student, not yet trained."""
+    root = tmp_path_factory.mktemp("fresh")
+    return (session.new_teacher("ams", library, root / "t", **_teacher()),
+            session.new_student(teacher_run, root / "s", **_small()))
+
+
+def test_split_act_stores_what_rsl_rls_act_stores(fresh_pair):
     """The trainer acts in two halves (the action, then the value or the teacher's label
     beside the physics): PPO's and DAgger's updates must read the transition rsl-rl's own
     ``act`` stores, bit for bit."""
-    teacher = session.new_teacher("ams", library, tmp_path / "t", **_teacher())
-    student = session.new_student(teacher_run, tmp_path / "s", **_small())
+    teacher, student = fresh_pair
     for trainer, filled in ((teacher, ("values", "actions_log_prob", "distribution_params")),
                             (student, ("privileged_actions",))):
         obs = trainer.venv.get_observations()
@@ -147,9 +154,8 @@ def test_split_act_stores_what_rsl_rls_act_stores(library, teacher_run, tmp_path
         _assert_same_transition(whole, halves)
 
 
-def test_the_models_normalise_with_the_two_pass_variance(library, teacher_run, tmp_path):
-    teacher = session.new_teacher("ams", library, tmp_path / "t", **_teacher())
-    student = session.new_student(teacher_run, tmp_path / "s", **_small())
+def test_the_models_normalise_with_the_two_pass_variance(fresh_pair):
+    teacher, student = fresh_pair
     for model in (teacher.alg.actor, teacher.alg.critic, student.alg.student):
         normalisers = [m for m in model.modules() if isinstance(m, EmpiricalNormalization)]
         assert normalisers and all(type(m) is TwoPassNormalization for m in normalisers)
