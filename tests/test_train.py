@@ -288,6 +288,8 @@ def test_a_noisy_student_sees_measurement_noise_only_on_what_a_robot_measures(te
     assert torch.all(moved <= widths + 1e-5)
     assert torch.all(moved[:, widths == 0] < 1e-6)
     assert 0.4 < float((moved[:, widths > 0] / widths[widths > 0]).mean()) < 0.6  # |U(-1, 1)|
+    # DAgger reads both groups, and its rollout stores both.
+    assert set(noisy.alg.storage.observations.keys()) == {"student", "teacher"}
     for student in (clean, noisy):
         student.env.close()
 
@@ -310,7 +312,8 @@ def test_a_noisy_teacher_sees_noise_on_its_measured_entries_only(library, tmp_pa
     assert 0.4 < float((moved[:, widths > 0] / widths[widths > 0]).mean()) < 0.6
     j = env.num_actions
     assert widths[:j].eq(0.01).all() and widths[2 * j + 6:3 * j + 6].eq(0).all()  # actions
-    assert torch.equal(a["student"], b["student"])
+    # PPO reads the teacher's observations alone: the student's never reach its rollout.
+    assert list(b.keys()) == list(noisy.alg.storage.observations.keys()) == ["teacher"]
     for trainer in (clean, noisy):
         trainer.env.close()
 

@@ -53,10 +53,12 @@ class Distiller(Trainer):
             self.env.adaptive.sampling_probs = teacher_state["sampling_probs"].to(
                 self.env.device).clone()
 
+    def algorithm_cfg(self) -> dict:
+        return distill_cfg(self.cfg, self.teacher_cfg, self.ranks)
+
     def build_algorithm(self):
         return Distillation.construct_algorithm(self.venv.get_observations(), self.venv,
-                                                distill_cfg(self.cfg, self.teacher_cfg, self.ranks),
-                                                str(self.env.device))
+                                                self.algorithm_cfg(), str(self.env.device))
 
     def state_dict(self) -> dict:
         state = super().state_dict()

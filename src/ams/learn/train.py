@@ -112,7 +112,9 @@ class Trainer:
         self.env = TrackingEnv(cfg.task, robot, clips, cfg.num_envs,
                                seed=cfg.seed + self.ranks.rank,
                                runtime=rank_runtime(cfg.runtime, self.ranks))
-        self.venv = RslEnv(self.env)
+        # Only the observation groups its algorithm reads reach rsl-rl's rollout storage.
+        groups = self.algorithm_cfg()["obs_groups"].values()
+        self.venv = RslEnv(self.env, groups=tuple(dict.fromkeys(g for gs in groups for g in gs)))
         with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models
             self.alg = self.build_algorithm()
         use_two_pass_normalization(*(m for m in vars(self.alg).values()
@@ -146,9 +148,13 @@ class Trainer:
         self.failed_before = torch.ones(self.env.num_motions, dtype=torch.bool)
         self.sampling_from_evaluation = False  # set by train(), which knows its evaluator
 
+    def algorithm_cfg(self) -> dict:
+        """rsl-rl's configuration of the run's algorithm."""
+        return ppo_cfg(self.cfg, self.ranks)
+
     def build_algorithm(self):
         algorithm = PPO.construct_algorithm(self.venv.get_observations(), self.venv,
-                                            ppo_cfg(self.cfg, self.ranks), str(self.env.device))
+                                            self.algorithm_cfg(), str(self.env.device))
         use_lean_mirror_loss(algorithm)
         return algorithm
 

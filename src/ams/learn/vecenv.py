@@ -37,8 +37,13 @@ class EstimateDrift:
 
 
 class RslEnv(VecEnv):
-    def __init__(self, env: TrackingEnv):
+    """``groups``: the observation groups handed to rsl-rl, those its algorithm reads (all
+    where None). PPO on the teacher reads one of the two: the other stored in its rollout
+    and gathered for every minibatch cost ~3 % of an iteration at laptop sizes."""
+
+    def __init__(self, env: TrackingEnv, groups: tuple[str, ...] | None = None):
         self.env = env
+        self.groups = groups
         self.num_envs = env.num_envs
         self.num_actions = env.num_actions
         self.max_episode_length = env.spec.max_episode_steps
@@ -47,7 +52,8 @@ class RslEnv(VecEnv):
         o = env.cfg.observations
         self.noise: dict[str, torch.Tensor] = {}  # half-widths per observation group
         self.drift: EstimateDrift | None = None
-        if o.student_noise > 0 or o.student_estimate_error > 0:
+        if self._hands_out("student") and (o.student_noise > 0
+                                           or o.student_estimate_error > 0):
             from ams.deploy.layout import estimate_error_columns, noise_widths, student_layout
 
             layout = student_layout(env.num_actions, o.history, o.student_future_steps,
@@ -61,7 +67,7 @@ class RslEnv(VecEnv):
                                            o.student_estimate_error * torch.tensor(sigma),
                                            torch.tensor(tau), env.step_dt, env.num_envs,
                                            env.device)
-        if o.teacher_noise > 0:
+        if self._hands_out("teacher") and o.teacher_noise > 0:
             from ams.task.observations import teacher_noise_widths
 
             self.noise["teacher"] = o.teacher_noise * teacher_noise_widths(
@@ -70,6 +76,9 @@ class RslEnv(VecEnv):
         # rsl-rl's symmetry extension hands this env to ams.task.mirror.augment.
         self.mirror = TaskMirror(env.robot, env.bodies, len(env.cfg.command.future_steps),
                                  o.history, len(o.student_future_steps), o.student_base_state)
+
+    def _hands_out(self, group: str) -> bool:
+        return self.groups is None or group in self.groups
 
     @property
     def episode_length_buf(self) -> torch.Tensor:  # type: ignore[override]
@@ -101,6 +110,8 @@ class RslEnv(VecEnv):
             self.drift.error = state["drift"].clone()
 
     def _pack(self, obs: dict[str, torch.Tensor]) -> TensorDict:
+        if self.groups is not None:
+            obs = {group: obs[group] for group in self.groups}
         return TensorDict(obs, batch_size=[self.num_envs])
 
     def get_observations(self) -> TensorDict:
