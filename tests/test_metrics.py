@@ -291,3 +291,40 @@ def test_an_evaluation_reports_how_far_a_policy_drives_a_joint_past_its_stop(g1_
     bad = run_ams("eval", "--policy", "nowhere", "--motions", "nowhere", "--out", "x",
                   "--limits", "hard")
     assert bad.returncode == 2 and "--limits must be one of trained, soft, stiff" in bad.stderr
+
+
+@pytest.mark.parametrize("source", ["synthetic", "mocap"])
+def test_no_termination_rule_fires_in_an_evaluation(g1_23, source):
+    """The judged task ends no episode early, whatever the rule's default: a robot dropped
+    from 0.3 m under its reference (every height rule of the training task fires) keeps
+    its rollout, so the paper's rule judges what it did rather than a reset to the
+    reference. The training task's rules do fire on the same steps."""
+    import torch
+
+    from ams.evaluate.rollout import evaluation_task
+    from ams.motion.clip import clip_from_joints
+    from ams.task.config import TaskConfig
+    from ams.task.env import TrackingEnv
+    from ams.task.terminations import RULES
+
+    frames = 60
+    root = np.tile(g1_23.default_root_pos, (frames, 1)) + [0.0, 0.0, 0.3]
+    clip = clip_from_joints(g1_23, name="aloft", fps=50.0, root_pos=root,
+                            root_quat=np.tile([1.0, 0.0, 0.0, 0.0], (frames, 1)),
+                            joint_pos=np.tile(g1_23.default_joint_pos, (frames, 1)),
+                            source=source)
+    fired = {}
+    for name, task in (("training", TaskConfig()), ("evaluation",
+                                                    evaluation_task(TaskConfig(), False))):
+        env = TrackingEnv(task, g1_23, [clip], 2)
+        ids = torch.arange(2)
+        env.reset_to(ids, torch.zeros_like(ids), torch.zeros_like(ids))
+        rules, dones = set(), False
+        for _ in range(40):
+            _, _, done, info = env.step(torch.zeros(2, env.num_actions))
+            rules |= {rule for rule in RULES if bool(info.terminations[rule].any())}
+            dones = dones or bool(done.any())
+        fired[name] = (rules, dones)
+        env.close()
+    assert fired["training"][1] and "end_effector_height" in fired["training"][0]
+    assert fired["evaluation"] == (set(), False)

@@ -72,6 +72,10 @@ def run_rollouts(task: TaskConfig, clips: list[Clip], splits: list[str],
             if stop_after_failure and step >= needed.max():
                 break
             obs, _, _, info = env.step(policy(obs))
+            if bool(torch.stack(list(info.terminations.values())).any()):
+                # A reset mid-rollout would be scored as the reference it restarts from.
+                raise RuntimeError("a termination rule fired in an evaluation rollout: "
+                                   "TerminationConfig.off() must turn every rule off")
             ctx = info.context
             pos, ref = ctx.body_pos.cpu().numpy().copy(), ctx.ref.body_pos_w.cpu().numpy().copy()
             deviation = body_errors(pos, ref).mean(axis=1)  # as evaluate_rollout judges it

@@ -39,7 +39,7 @@ class EstimateDrift:
 class RslEnv(VecEnv):
     """``groups``: the observation groups handed to rsl-rl, those its algorithm reads (all
     where None). PPO on the teacher reads one of the two: the other stored in its rollout
-    and gathered for every minibatch cost ~3 % of an iteration at laptop sizes."""
+    and gathered for every minibatch cost ~2 % of an iteration at laptop sizes."""
 
     def __init__(self, env: TrackingEnv, groups: tuple[str, ...] | None = None):
         self.env = env

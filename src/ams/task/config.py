@@ -162,10 +162,15 @@ class TerminationConfig:
 
     @classmethod
     def off(cls) -> TerminationConfig:
-        """No rule ever fires (evaluation: the paper's 0.5 m rule is applied afterwards)."""
+        """No rule ever fires (evaluation: the paper's 0.5 m rule is applied afterwards).
+        Every field is named, whatever its default: a rule left at a default that fires
+        would reset a robot in the middle of its evaluation rollout and score the
+        reference state it restarts from (the 0.12 m synthetic height rule did so from
+        907ca37 to this fix: tests/test_metrics.py)."""
         never = float("inf")
         return cls(anchor_height=never, anchor_tilt=never, end_effector_height=never,
-                   mean_body_deviation=never, fall_height=-never)
+                   mean_body_deviation=never, fall_height=-never, joint_overrun=None,
+                   swing_foot_contact=None, end_effector_height_synthetic=never)
 
 
 @dataclass
