@@ -416,8 +416,7 @@ def _pelvis_heights(robot, assist, scale: float, steps: int = 120) -> np.ndarray
 
     cfg = task_preset("ams")
     cfg.assist = AssistConfig() if assist else None
-    never = float("inf")
-    cfg.terminations = TerminationConfig(never, never, never, never, -never)
+    cfg.terminations = TerminationConfig.off()
     cfg.command = dataclasses.replace(cfg.command, init_joint_noise=0.0, init_root_noise=0.0)
     env = TrackingEnv(cfg, robot, [standing_reference(robot, 4.0)], num_envs=2, seed=0)
     env.adaptive.assist_scale.fill_(scale)
